@@ -1,0 +1,227 @@
+"""The generation solver (SPEC §2, §5): batching over path ranges, results per condition.
+
+Paths are numbered 0..paths-1 per boundary condition; work-item i of a launch streams
+over paths [(c + i) P, (c + i + 1) P) with P = PATHS_PER_ITEM. Each launch covers an
+aligned power-of-two block of items, so the device's work-group trees and the host's
+PairwiseStream build one canonical tree: the numbers depend on the config and seed only.
+"""
+from __future__ import annotations
+
+import math
+import time
+from dataclasses import dataclass, field
+from typing import Callable, Optional
+
+import numpy as np
+
+from . import logsum
+from .config import SolveConfig, load_solve_config, parse_solve_config
+from .errors import Interrupted, UserError
+from .geometry import BoundaryCondition, boundary_conditions
+from .plan import build_defines
+from .weights import build_broad_table, narrow_c0, series_lambda, sw_alpha
+
+# Paths per work-item. Part of the definition of the reduction tree: changing it changes
+# the last bits of every result, so it is a constant, not a setting.
+PATHS_PER_ITEM = 8
+
+WEIGHT_CODES = {"unit": 0, "fpi-rt": 1, "fpi-sw": 2}
+ESTIMATOR_CODES = {"measure": 0, "uniform": 1}
+MIDPOINT_CODES = {"bridge": 0, "uniform": 1, "dissertation": 2}
+
+# Launch sizes adapt to keep each launch short (progress, Ctrl-C) but large enough to
+# fill the device; the results do not depend on them.
+FIRST_LAUNCH_ITEMS = 1 << 10
+MAX_LAUNCH_ITEMS = 1 << 22
+LAUNCH_SECONDS = (0.1, 0.8)
+
+
+@dataclass
+class Result:
+    arclength: float
+    receiver_angle_deg: Optional[float]
+    value: str
+    log10: Optional[float]
+    rel_stderr: Optional[float]
+    ess: float
+    paths: int
+    valid_fraction: float
+    feasible: bool
+    seconds: float
+    warning: Optional[str] = None
+    paths_per_second: Optional[float] = None
+    extra: dict = field(default_factory=dict)
+
+    def to_dict(self, swept_angle: Optional[bool] = None) -> dict:
+        d = {"arclength": self.arclength}
+        if swept_angle or (swept_angle is None and self.receiver_angle_deg is not None):
+            d["receiver_angle_deg"] = self.receiver_angle_deg
+        d.update(value=self.value, log10=self.log10, rel_stderr=self.rel_stderr, ess=self.ess,
+                 paths=self.paths, valid_fraction=self.valid_fraction, feasible=self.feasible,
+                 seconds=self.seconds)
+        if self.warning:
+            d["warning"] = self.warning
+        d["paths_per_second"] = self.paths_per_second
+        d.update(self.extra)
+        return d
+
+
+@dataclass(frozen=True)
+class WeightSetup:
+    table: np.ndarray
+    t_scale: float
+    t_last: int
+    c0: float
+    inv_2eps2: float
+    sw_alpha: float
+    log_scale: float          # constant log factor the host applies (Δs^-3, e^{-σ_t S})
+    table_error: Optional[float]
+
+
+def weight_setup(config: SolveConfig, bc: BoundaryCondition) -> WeightSetup:
+    m, ds = config.medium, bc.ds
+    log_scale = -3.0 * math.log(ds) if config.estimator == "measure" else 0.0
+    table, t_scale, t_last, c0, inv, alpha, err = np.zeros(2, np.float32), 1.0, 1, 0.0, 0.0, 0.0, None
+    if config.weight == "fpi-rt":
+        t = build_broad_table(series_lambda(m.sigma_b, ds, m.mu), m.mu, m.epsilon)
+        table, t_scale, t_last, err = t.values, t.t_scale, t.t_last, t.max_error
+        c0, inv = narrow_c0(m.epsilon), 1.0 / (2.0 * m.epsilon ** 2)
+        log_scale -= m.sigma_t * bc.arclength      # e^{-σ_t Δs} on each of the M segments
+    elif config.weight == "fpi-sw":
+        alpha = sw_alpha(m.sigma_b, m.mu, ds)
+    return WeightSetup(table, t_scale, t_last, c0, inv, alpha, log_scale, err)
+
+
+def kernel_defines(config: SolveConfig) -> dict:
+    d = build_defines(config.segments - 2)
+    d.update(FPI_DOUBLE=int(config.precision == "double"),
+             FPI_WEIGHT=WEIGHT_CODES[config.weight],
+             FPI_ESTIMATOR=ESTIMATOR_CODES[config.estimator],
+             FPI_MIDPOINT=MIDPOINT_CODES[config.midpoint],
+             FPI_PATHS_PER_ITEM=PATHS_PER_ITEM)
+    return d
+
+
+def infeasible_result(bc: BoundaryCondition) -> Result:
+    return Result(bc.arclength, bc.receiver_angle_deg, "0", None, None, 0.0, 0, 0.0, False, 0.0)
+
+
+class GenerationSolver:
+    """Runs the `generate` kernel for one config on one device."""
+
+    def __init__(self, config: SolveConfig, device):
+        import pyopencl as cl
+        self.cl = cl
+        self.config = config
+        self.device = device
+        if config.precision == "double" and not device.has_double:
+            raise UserError(f"precision: 'double' is not supported by {device.label}")
+        self.program = device.build("generate.cl", kernel_defines(config))
+        self.kernel = self.program.generate
+        self.group = device.work_group_size(self.kernel, config.work_group_size)
+        self.real = np.float64 if config.precision == "double" else np.float32
+        self.real4 = cl.cltypes.double4 if config.precision == "double" else cl.cltypes.float4
+        self.last_kernel_seconds = 0.0
+
+    def _vec(self, v):
+        out = np.zeros(1, self.real4)
+        out[0]["x"], out[0]["y"], out[0]["z"] = v
+        return out[0]
+
+    def weight_args(self, ws: WeightSetup):
+        cl = self.cl
+        table = cl.Buffer(self.device.context, cl.mem_flags.READ_ONLY | cl.mem_flags.COPY_HOST_PTR,
+                          hostbuf=np.ascontiguousarray(ws.table, dtype=np.float32))
+        r = self.real
+        return [table, r(ws.t_scale), np.int32(ws.t_last), r(ws.c0), r(ws.inv_2eps2), r(ws.sw_alpha)]
+
+    def bc_args(self, bc: BoundaryCondition, seed: int, stream: int = 0):
+        return [np.uint32(seed & 0xFFFFFFFF), np.uint32(seed >> 32), np.uint32(stream),
+                self._vec(bc.q), self._vec(bc.source_direction), self._vec(bc.receiver_direction)]
+
+    def run(self, bc: BoundaryCondition, paths: int, seed: int,
+            progress: Optional[Callable[[int], None]] = None) -> Result:
+        if not bc.feasible:
+            if progress:
+                progress(paths)
+            return infeasible_result(bc)
+        cl = self.cl
+        ws = weight_setup(self.config, bc)
+        fixed = self.bc_args(bc, seed) + self.weight_args(ws)
+        group = self.group
+        items_total = -(-paths // PATHS_PER_ITEM)
+        target = max(group, _pow2_at_most(self.config.batch_paths // PATHS_PER_ITEM)
+                     if self.config.batch_paths else FIRST_LAUNCH_ITEMS)
+        adaptive = self.config.batch_paths is None
+        out = cl.Buffer(self.device.context, cl.mem_flags.WRITE_ONLY,
+                        size=8 * logsum.WORDS * max(1, MAX_LAUNCH_ITEMS // group))
+        scratch = cl.LocalMemory(8 * logsum.WORDS * group)
+        stream = logsum.PairwiseStream()
+        start, kernel_ns, pos = time.perf_counter(), 0, 0
+        while pos < items_total:
+            remaining = items_total - pos
+            align = pos & -pos if pos else MAX_LAUNCH_ITEMS
+            size = max(group, min(target, align, _pow2_at_least(remaining), MAX_LAUNCH_ITEMS))
+            t0 = time.perf_counter()
+            evt = self.kernel(self.device.queue, (size,), (group,), np.uint64(pos), np.uint64(paths),
+                              *fixed, out, scratch)
+            groups = np.empty((size // group, logsum.WORDS))
+            cl.enqueue_copy(self.device.queue, groups, out, wait_for=[evt])
+            kernel_ns += evt.profile.end - evt.profile.start
+            stream.push(logsum.tree_reduce(groups), int(math.log2(size)))
+            done = min(paths, (pos + size) * PATHS_PER_ITEM) - pos * PATHS_PER_ITEM
+            pos += size
+            if progress:
+                progress(done)
+            took = time.perf_counter() - t0
+            if adaptive:
+                if took < LAUNCH_SECONDS[0] and target < MAX_LAUNCH_ITEMS:
+                    target *= 2
+                elif took > LAUNCH_SECONDS[1] and target > group:
+                    target //= 2
+        seconds = time.perf_counter() - start
+        self.last_kernel_seconds = kernel_ns * 1e-9
+        est = logsum.estimate(stream.total(), ws.log_scale, per_valid=self.config.estimator == "uniform")
+        warning = est.warning
+        if ws.table_error is not None and ws.table_error > 1e-5:
+            warning = "; ".join(filter(None, [warning, f"weight table error {ws.table_error:.2g} > 1e-5"]))
+        return Result(bc.arclength, bc.receiver_angle_deg, est.value, est.log10, est.rel_stderr,
+                      est.ess, est.paths, est.valid_fraction, True, seconds, warning,
+                      paths / seconds if seconds > 0 else None)
+
+
+def _pow2_at_least(n: int) -> int:
+    return 1 << max(0, (n - 1).bit_length())
+
+
+def _pow2_at_most(n: int) -> int:
+    return 1 << max(0, n.bit_length() - 1)
+
+
+def as_config(config) -> SolveConfig:
+    if isinstance(config, SolveConfig):
+        return config
+    if isinstance(config, dict):
+        return parse_solve_config(config)
+    return load_solve_config(config)
+
+
+def solve(config, device=None, paths: Optional[int] = None, seed: Optional[int] = None,
+          progress: Optional[Callable[[int], None]] = None) -> list[Result]:
+    """Evaluate G_M for every boundary condition of `config` (a SolveConfig, a dict or a
+    YAML path). `device`: a Device, or a --device spec. Raises Interrupted on Ctrl-C with
+    the finished conditions' results."""
+    from .device import Device, open_device
+    cfg = as_config(config)
+    updates = {k: v for k, v in (("paths", paths), ("seed", seed)) if v is not None}
+    if updates:
+        cfg = parse_solve_config({**cfg.model_dump(exclude_none=True), **updates})
+    dev = device if isinstance(device, Device) else open_device(device)
+    results: list[Result] = []
+    try:
+        solver = GenerationSolver(cfg, dev)
+        for bc in boundary_conditions(cfg):
+            results.append(solver.run(bc, cfg.paths, cfg.seed, progress))
+    except KeyboardInterrupt:
+        raise Interrupted(results) from None
+    return results

@@ -1,0 +1,104 @@
+"""Path weights (SPEC §3): the FPI-RT Poisson–Gaussian series, its kernel table, FPI-SW.
+
+FPI-RT, per joint turn x (eq. 3.18 with the Gaussian Fourier phase function A.11-A.12):
+    W_S(x) = e^{-σ_t Δs} Σ_k (λ^k / k!) (2π a_k)^{-3/2} exp(-x² / (2 a_k)),
+    λ = σ_b Δs N_p,  a_k = ε² + k μ,  N_p = sqrt(π μ / 2) / (1 - e^{-2/μ}).
+Each term of the power series of exp(σ_b Δs Z(p)) is a Gaussian integral, so the sum is
+exact. The kernels split it as narrow (k = 0, analytic) + broad (k >= 1, smooth in
+t = x²), and read log broad(t) from a table whose accuracy is measured here.
+"""
+from __future__ import annotations
+
+import math
+from dataclasses import dataclass
+
+import numpy as np
+from scipy.special import gammaln, logsumexp
+
+# Accuracy the kernel's table must meet, in log W per joint (relative error of W_S).
+TABLE_TOLERANCE = 2e-6
+TABLE_EMPTY = -1e30  # log broad where broad = 0 (σ_b = 0); finite so interpolation stays finite
+T_MAX = 4.0          # x = |T' - T| <= 2
+
+
+def phase_norm(mu: float) -> float:
+    return math.sqrt(math.pi * mu / 2.0) / -math.expm1(-2.0 / mu)
+
+
+def series_lambda(sigma_b: float, ds: float, mu: float) -> float:
+    return sigma_b * ds * phase_norm(mu)
+
+
+def _series_terms(lam: float) -> int:
+    return int(lam + 15.0 * math.sqrt(lam + 1.0) + 40.0)
+
+
+def _log_terms(t: np.ndarray, lam: float, mu: float, eps: float, first: int) -> np.ndarray:
+    k = np.arange(first, _series_terms(lam) + 1, dtype=np.float64)
+    a = eps * eps + k * mu
+    with np.errstate(divide="ignore"):
+        log_lam = math.log(lam) if lam > 0 else -math.inf
+    coef = np.where(k > 0, k * log_lam, 0.0) - gammaln(k + 1.0) - 1.5 * np.log(2.0 * np.pi * a)
+    return coef[None, :] - np.asarray(t, dtype=np.float64).reshape(-1, 1) / (2.0 * a[None, :])
+
+
+def log_joint_series(x, lam: float, mu: float, eps: float) -> np.ndarray:
+    """log K(x) = log Σ_{k>=0} (λ^k/k!) (2π a_k)^{-3/2} e^{-x²/(2 a_k)}, exact to double rounding."""
+    x = np.asarray(x, dtype=np.float64)
+    return logsumexp(_log_terms(x.ravel() ** 2, lam, mu, eps, 0), axis=1).reshape(x.shape)
+
+
+def log_broad_series(t, lam: float, mu: float, eps: float) -> np.ndarray:
+    t = np.asarray(t, dtype=np.float64)
+    if lam <= 0.0:
+        return np.full(t.shape, -np.inf)
+    return logsumexp(_log_terms(t.ravel(), lam, mu, eps, 1), axis=1).reshape(t.shape)
+
+
+def narrow_c0(eps: float) -> float:
+    """log of the k = 0 term at x = 0: -1.5 log(2π ε²)."""
+    return -1.5 * math.log(2.0 * math.pi * eps * eps)
+
+
+def sw_alpha(sigma_b: float, mu: float, ds: float) -> float:
+    return 1.0 / (sigma_b * mu * ds)
+
+
+@dataclass(frozen=True)
+class BroadTable:
+    """log broad(t) on t = i / t_scale, i = 0..t_last, as the kernels read it (float32)."""
+    values: np.ndarray
+    t_scale: float
+    t_last: int
+    max_error: float   # max |log K_table - log K_series| over interval midpoints and quarters
+
+    def log_joint(self, t, c0: float, inv_2eps2: float) -> np.ndarray:
+        """Mirror of joint_log_weight in kernels/weights.clh (double arithmetic)."""
+        t = np.asarray(t, dtype=np.float64)
+        pos = np.clip(t * self.t_scale, 0.0, self.t_last)
+        i = np.minimum(pos.astype(np.int64), self.t_last - 1)
+        f = pos - i
+        v = self.values.astype(np.float64)
+        broad = v[i] + f * (v[i + 1] - v[i])
+        narrow = c0 - t * inv_2eps2
+        m = np.maximum(narrow, broad)
+        return m + np.log1p(np.exp(np.minimum(narrow, broad) - m))
+
+
+def build_broad_table(lam: float, mu: float, eps: float, tolerance: float = TABLE_TOLERANCE,
+                      max_size: int = 1 << 20) -> BroadTable:
+    """The smallest power-of-two table whose interpolated log K meets `tolerance`."""
+    size = 512
+    c0, inv = narrow_c0(eps), 1.0 / (2.0 * eps * eps)
+    while True:
+        t = np.linspace(0.0, T_MAX, size + 1)
+        values = log_broad_series(t, lam, mu, eps)
+        values = np.where(np.isfinite(values), values, TABLE_EMPTY).astype(np.float32)
+        table = BroadTable(values, size / T_MAX, size, 0.0)
+        probe = np.concatenate([(np.arange(size) + 0.5), (np.arange(size) + 0.25)]) / table.t_scale
+        err = float(np.max(np.abs(table.log_joint(probe, c0, inv)
+                                  - log_joint_series(np.sqrt(probe), lam, mu, eps))))
+        table = BroadTable(values, size / T_MAX, size, err)
+        if err <= tolerance or size >= max_size:
+            return table
+        size *= 2
