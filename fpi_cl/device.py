@@ -105,13 +105,26 @@ class Device:
     def has_double(self) -> bool:
         return bool(self.device.double_fp_config)
 
+    def lanes(self, precision: str) -> int:
+        """Paths per work-item in vector lanes: a 512-bit register's worth on CPUs (PoCL
+        turns OpenCL vectors into SIMD), 1 on GPUs (SIMT already spreads work-items)."""
+        cl = _cl()
+        if self.device.type & cl.device_type.GPU:
+            return 1
+        return 8 if precision == "double" else 16
+
     def build(self, program: str, defines: dict):
         key = (program, tuple(sorted(defines.items())))
         prg = self._programs.get(key)
         if prg is None:
             cl = _cl()
             source = (KERNEL_DIR / program).read_text()
-            options = [f"-I{KERNEL_DIR}"] + [f"-D{k}={v}" for k, v in sorted(defines.items())]
+            # Single-precision denormals are flushed: x86 CPUs run them in microcode (the
+            # solver ran at half speed from exp() underflowing), and values below 1e-38 carry
+            # nothing here, where weights live in log space.
+            options = ([f"-I{KERNEL_DIR}", "-cl-denorms-are-zero"]
+                       + os.environ.get("FPI_CL_BUILD_FLAGS", "").split()
+                       + [f"-D{k}={v}" for k, v in sorted(defines.items())])
             prg = cl.Program(self.context, source).build(options=options)
             self._programs[key] = prg
         return prg

@@ -1,7 +1,7 @@
 """The generation solver (SPEC §2, §5): batching over path ranges, results per condition.
 
 Paths are numbered 0..paths-1 per boundary condition; work-item i of a launch streams
-over paths [(c + i) P, (c + i + 1) P) with P = PATHS_PER_ITEM. Each launch covers an
+over paths [(c + i) P, (c + i + 1) P) with P = CHUNK. Each launch covers an
 aligned power-of-two block of items, so the device's work-group trees and the host's
 PairwiseStream build one canonical tree: the numbers depend on the config and seed only.
 """
@@ -19,11 +19,12 @@ from .config import SolveConfig, load_solve_config, parse_solve_config
 from .errors import Interrupted, UserError
 from .geometry import BoundaryCondition, boundary_conditions
 from .plan import build_defines
-from .weights import build_broad_table, narrow_c0, series_lambda, sw_alpha
+from .weights import CHEB_COEFFS, BroadChebyshev, build_broad_fit, narrow_c0, series_lambda, sw_alpha
 
-# Paths per work-item. Part of the definition of the reduction tree: changing it changes
-# the last bits of every result, so it is a constant, not a setting.
-PATHS_PER_ITEM = 8
+# Paths per work-item (the leaves of the reduction tree). Part of the definition of the
+# result: changing it changes the last bits of every number, so it is a constant, not a
+# setting. A multiple of every lane count.
+CHUNK = 16
 
 WEIGHT_CODES = {"unit": 0, "fpi-rt": 1, "fpi-sw": 2}
 ESTIMATOR_CODES = {"measure": 0, "uniform": 1}
@@ -76,29 +77,38 @@ class WeightSetup:
     sw_alpha: float
     log_scale: float          # constant log factor the host applies (Δs^-3, e^{-σ_t S})
     table_error: Optional[float]
+    chebyshev: bool = False   # broad part as a Chebyshev series (else a table)
+
+    @property
+    def defines(self) -> dict:
+        return {"FPI_BROAD_CHEB": CHEB_COEFFS} if self.chebyshev else {}
 
 
 def weight_setup(config: SolveConfig, bc: BoundaryCondition) -> WeightSetup:
     m, ds = config.medium, bc.ds
     log_scale = -3.0 * math.log(ds) if config.estimator == "measure" else 0.0
     table, t_scale, t_last, c0, inv, alpha, err = np.zeros(2, np.float32), 1.0, 1, 0.0, 0.0, 0.0, None
+    cheb = False
     if config.weight == "fpi-rt":
-        t = build_broad_table(series_lambda(m.sigma_b, ds, m.mu), m.mu, m.epsilon)
-        table, t_scale, t_last, err = t.values, t.t_scale, t.t_last, t.max_error
+        fit = build_broad_fit(series_lambda(m.sigma_b, ds, m.mu), m.mu, m.epsilon)
+        table, err = fit.values, fit.max_error
+        cheb = isinstance(fit, BroadChebyshev)
+        if not cheb:
+            t_scale, t_last = fit.t_scale, fit.t_last
         c0, inv = narrow_c0(m.epsilon), 1.0 / (2.0 * m.epsilon ** 2)
         log_scale -= m.sigma_t * bc.arclength      # e^{-σ_t Δs} on each of the M segments
     elif config.weight == "fpi-sw":
         alpha = sw_alpha(m.sigma_b, m.mu, ds)
-    return WeightSetup(table, t_scale, t_last, c0, inv, alpha, log_scale, err)
+    return WeightSetup(table, t_scale, t_last, c0, inv, alpha, log_scale, err, cheb)
 
 
-def kernel_defines(config: SolveConfig) -> dict:
+def kernel_defines(config: SolveConfig, lanes: int) -> dict:
     d = build_defines(config.segments - 2)
     d.update(FPI_DOUBLE=int(config.precision == "double"),
              FPI_WEIGHT=WEIGHT_CODES[config.weight],
              FPI_ESTIMATOR=ESTIMATOR_CODES[config.estimator],
              FPI_MIDPOINT=MIDPOINT_CODES[config.midpoint],
-             FPI_PATHS_PER_ITEM=PATHS_PER_ITEM)
+             FPI_CHUNK=CHUNK, FPI_LANES=lanes)
     return d
 
 
@@ -116,12 +126,24 @@ class GenerationSolver:
         self.device = device
         if config.precision == "double" and not device.has_double:
             raise UserError(f"precision: 'double' is not supported by {device.label}")
-        self.program = device.build("generate.cl", kernel_defines(config))
-        self.kernel = self.program.generate
-        self.group = device.work_group_size(self.kernel, config.work_group_size)
+        self.lanes = device.lanes(config.precision)
+        self.group = None
+        self._kernels = {}
         self.real = np.float64 if config.precision == "double" else np.float32
         self.real4 = cl.cltypes.double4 if config.precision == "double" else cl.cltypes.float4
         self.last_kernel_seconds = 0.0
+
+    def program(self, ws: WeightSetup):
+        return self.device.build("generate.cl", {**kernel_defines(self.config, self.lanes), **ws.defines})
+
+    def kernel(self, ws: WeightSetup, name: str = "generate"):
+        key = (name, ws.chebyshev)
+        k = self._kernels.get(key)
+        if k is None:
+            k = self._kernels[key] = self.cl.Kernel(self.program(ws), name)
+        if self.group is None:
+            self.group = self.device.work_group_size(k, self.config.work_group_size)
+        return k
 
     def _vec(self, v):
         out = np.zeros(1, self.real4)
@@ -147,10 +169,11 @@ class GenerationSolver:
             return infeasible_result(bc)
         cl = self.cl
         ws = weight_setup(self.config, bc)
+        kernel = self.kernel(ws)
         fixed = self.bc_args(bc, seed) + self.weight_args(ws)
         group = self.group
-        items_total = -(-paths // PATHS_PER_ITEM)
-        target = max(group, _pow2_at_most(self.config.batch_paths // PATHS_PER_ITEM)
+        items_total = -(-paths // CHUNK)
+        target = max(group, _pow2_at_most(self.config.batch_paths // CHUNK)
                      if self.config.batch_paths else FIRST_LAUNCH_ITEMS)
         adaptive = self.config.batch_paths is None
         out = cl.Buffer(self.device.context, cl.mem_flags.WRITE_ONLY,
@@ -163,13 +186,13 @@ class GenerationSolver:
             align = pos & -pos if pos else MAX_LAUNCH_ITEMS
             size = max(group, min(target, align, _pow2_at_least(remaining), MAX_LAUNCH_ITEMS))
             t0 = time.perf_counter()
-            evt = self.kernel(self.device.queue, (size,), (group,), np.uint64(pos), np.uint64(paths),
+            evt = kernel(self.device.queue, (size,), (group,), np.uint64(pos), np.uint64(paths),
                               *fixed, out, scratch)
             groups = np.empty((size // group, logsum.WORDS))
             cl.enqueue_copy(self.device.queue, groups, out, wait_for=[evt])
             kernel_ns += evt.profile.end - evt.profile.start
             stream.push(logsum.tree_reduce(groups), int(math.log2(size)))
-            done = min(paths, (pos + size) * PATHS_PER_ITEM) - pos * PATHS_PER_ITEM
+            done = min(paths, (pos + size) * CHUNK) - pos * CHUNK
             pos += size
             if progress:
                 progress(done)

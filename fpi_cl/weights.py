@@ -5,7 +5,9 @@ FPI-RT, per joint turn x (eq. 3.18 with the Gaussian Fourier phase function A.11
     λ = σ_b Δs N_p,  a_k = ε² + k μ,  N_p = sqrt(π μ / 2) / (1 - e^{-2/μ}).
 Each term of the power series of exp(σ_b Δs Z(p)) is a Gaussian integral, so the sum is
 exact. The kernels split it as narrow (k = 0, analytic) + broad (k >= 1, smooth in
-t = x²), and read log broad(t) from a table whose accuracy is measured here.
+t = x²), and evaluate log broad(t) from a Chebyshev expansion in t (cheap in SIMD lanes)
+or, where the medium makes it too wiggly for that, from a table. Both are fitted and
+their accuracy measured here; the kernel's own accuracy is checked by the tests.
 """
 from __future__ import annotations
 
@@ -13,12 +15,14 @@ import math
 from dataclasses import dataclass
 
 import numpy as np
+from numpy.polynomial import chebyshev
 from scipy.special import gammaln, logsumexp
 
 # Accuracy the kernel's table must meet, in log W per joint (relative error of W_S).
 TABLE_TOLERANCE = 2e-6
 TABLE_EMPTY = -1e30  # log broad where broad = 0 (σ_b = 0); finite so interpolation stays finite
 T_MAX = 4.0          # x = |T' - T| <= 2
+CHEB_COEFFS = 17     # degree 16; the kernel's Clenshaw loop has this many terms
 
 
 def phase_norm(mu: float) -> float:
@@ -102,3 +106,45 @@ def build_broad_table(lam: float, mu: float, eps: float, tolerance: float = TABL
         if err <= tolerance or size >= max_size:
             return table
         size *= 2
+
+
+def _log_add(a, b):
+    m = np.maximum(a, b)
+    return m + np.log1p(np.exp(np.minimum(a, b) - m))
+
+
+@dataclass(frozen=True)
+class BroadChebyshev:
+    """log broad(t) = Σ c_k T_k(t/2 - 1) on [0, 4], float32 coefficients as the kernels use."""
+    values: np.ndarray
+    max_error: float
+
+    def log_broad(self, t) -> np.ndarray:
+        x = np.clip(np.asarray(t, dtype=np.float64), 0.0, T_MAX) * 0.5 - 1.0
+        return chebyshev.chebval(x, self.values.astype(np.float64))
+
+    def log_joint(self, t, c0: float, inv_2eps2: float) -> np.ndarray:
+        """Mirror of joint_log_weight in kernels/weights.clh (double arithmetic)."""
+        t = np.asarray(t, dtype=np.float64)
+        return _log_add(c0 - t * inv_2eps2, self.log_broad(t))
+
+
+def fit_broad_chebyshev(lam: float, mu: float, eps: float) -> BroadChebyshev:
+    c0, inv = narrow_c0(eps), 1.0 / (2.0 * eps * eps)
+    coef = chebyshev.chebinterpolate(lambda x: log_broad_series(2.0 * (x + 1.0), lam, mu, eps),
+                                     CHEB_COEFFS - 1).astype(np.float32)
+    fit = BroadChebyshev(coef, 0.0)
+    probe = np.linspace(0.0, T_MAX, 8193)
+    err = float(np.max(np.abs(fit.log_joint(probe, c0, inv)
+                              - log_joint_series(np.sqrt(probe), lam, mu, eps))))
+    return BroadChebyshev(coef, err)
+
+
+def build_broad_fit(lam: float, mu: float, eps: float, tolerance: float = TABLE_TOLERANCE):
+    """The Chebyshev expansion where it meets `tolerance`, else the table. σ_b = 0 (no
+    broad part) uses an empty table."""
+    if lam > 0.0:
+        fit = fit_broad_chebyshev(lam, mu, eps)
+        if fit.max_error <= tolerance:
+            return fit
+    return build_broad_table(lam, mu, eps, tolerance)

@@ -18,9 +18,10 @@ def philox4x32_10(counter, key) -> np.ndarray:
     c = [np.asarray(w, dtype=np.uint32) for w in counter]
     k0, k1 = (np.asarray(w, dtype=np.uint32) for w in key)
     for rnd in range(10):
-        if rnd:
-            k0 = (k0 + _W0).astype(np.uint32)
-            k1 = (k1 + _W1).astype(np.uint32)
+        if rnd:  # the Weyl key bumps wrap mod 2^32
+            with np.errstate(over="ignore"):
+                k0 = np.asarray(k0 + _W0, dtype=np.uint32)
+                k1 = np.asarray(k1 + _W1, dtype=np.uint32)
         hi0, lo0 = _mulhilo(_M0, c[0])
         hi1, lo1 = _mulhilo(_M1, c[2])
         c = [hi1 ^ c[1] ^ k0, lo1, hi0 ^ c[3] ^ k1, lo0]

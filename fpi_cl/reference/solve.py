@@ -1,0 +1,52 @@
+"""The generation solver in numpy: the benchmark's baseline and an end-to-end oracle."""
+from __future__ import annotations
+
+import numpy as np
+
+from .. import logsum
+from ..weights import BroadChebyshev, BroadTable
+from .paths import generate_paths
+from .weights import path_log_weight
+
+
+def joint_log_weight_fn(config, ws):
+    """log W per joint as a function of t = |T' - T|², mirroring the kernel's build."""
+    if config.weight == "fpi-rt":
+        fit = BroadChebyshev(ws.table, ws.table_error) if ws.chebyshev else \
+            BroadTable(ws.table, ws.t_scale, ws.t_last, ws.table_error)
+        return lambda t: fit.log_joint(t, ws.c0, ws.inv_2eps2)
+    if config.weight == "fpi-sw":
+        return lambda t: -ws.sw_alpha * 0.5 * t
+    return None
+
+
+def reference_log_contributions(config, bc, first: int, count: int, seed: int, ws=None):
+    """Per-path log contributions (as the kernel's sample_log_contribution) in float64."""
+    from ..solve import weight_setup
+    ws = ws or weight_setup(config, bc)
+    paths = np.arange(first, first + count, dtype=np.uint64)
+    y, beta, log_factor, valid = generate_paths(paths, bc.q, bc.n_free, seed, 0,
+                                                config.precision, config.midpoint)
+    lw = path_log_weight(beta, bc.source_direction, bc.receiver_direction,
+                         joint_log_weight_fn(config, ws))
+    if config.estimator == "measure":
+        lw = lw + log_factor
+    return np.where(valid, lw, -np.inf)
+
+
+def reference_estimate(config, bc, paths: int, seed: int, batch: int = 1 << 14) -> logsum.Estimate:
+    """The numpy estimate of G_M for one condition, reduced like the device's."""
+    from ..solve import CHUNK, weight_setup
+    ws = weight_setup(config, bc)
+    stream = logsum.PairwiseStream()
+    batch = max(CHUNK, batch - batch % CHUNK)
+    done = 0
+    while done < paths:
+        count = min(batch, paths - done)
+        lw = reference_log_contributions(config, bc, done, count, seed, ws)
+        recs = logsum.records_from_log_weights(lw, CHUNK)
+        size = 1 << max(0, (recs.shape[0] - 1).bit_length())
+        padded = np.concatenate([recs, logsum.empty(size - recs.shape[0])])
+        stream.push(logsum.tree_reduce(padded), int(np.log2(size)))
+        done += count
+    return logsum.estimate(stream.total(), ws.log_scale, per_valid=config.estimator == "uniform")
