@@ -1,0 +1,34 @@
+"""Shared fixtures. Tests run on the OpenCL device fpi-cl would pick (PoCL here): set
+PYOPENCL_CTX or FPI_CL_TEST_DEVICE to choose another."""
+from __future__ import annotations
+
+import os
+
+import pytest
+
+from fpi_cl.config import parse_solve_config
+from fpi_cl.device import open_device
+from fpi_cl.geometry import boundary_conditions
+
+# The dissertation's validation environment (Table 5.1, figure 5.14).
+VALIDATION = dict(
+    medium=dict(sigma_a=0.004, sigma_b=0.1, mu=1.0, epsilon=0.075),
+    source=dict(position=[0, 0, 0], direction=[1, 0, 0]),
+    receiver=dict(position=[10, 0, 0], direction=[1, 0, 0]),
+)
+
+
+@pytest.fixture(scope="session")
+def device():
+    return open_device(os.environ.get("FPI_CL_TEST_DEVICE"))
+
+
+def make_config(**keys):
+    """A validated SolveConfig: the validation environment updated with `keys`."""
+    data = {**VALIDATION, "arclength": 12.0, "paths": 10000, "seed": 1}
+    data.update(keys)
+    return parse_solve_config(data)
+
+
+def first_bc(config):
+    return boundary_conditions(config)[0]
