@@ -40,6 +40,11 @@ class BoundaryCondition:
         return (xr - xs) / self.ds - np.asarray(self.source_direction) - np.asarray(self.receiver_direction)
 
     @property
+    def slack(self) -> float:
+        """N - |q|: how far the free steps are from being pulled straight."""
+        return self.n_free - float(np.linalg.norm(self.q))
+
+    @property
     def feasible(self) -> bool:
         """Paths exist iff |q| <= N; |q| = N is a single path (measure zero), value 0."""
         return float(np.linalg.norm(self.q)) < self.n_free

@@ -26,6 +26,18 @@ def node_kind(n: int) -> str:
 
 
 @lru_cache(maxsize=None)
+def plan_children(n_free: int) -> tuple[int, ...]:
+    """For each node, the index of its first child node (the second follows), or -1."""
+    plan = generator_plan(n_free)
+    index = {span: i for i, span in enumerate(plan)}
+    out = []
+    for lo, hi in plan:
+        n = hi - lo
+        out.append(index[(lo, lo + n // 2)] if n >= 4 else -1)
+    return tuple(out)
+
+
+@lru_cache(maxsize=None)
 def generator_plan(n_free: int) -> tuple[tuple[int, int], ...]:
     """Spans (lo, hi) in the order the generator visits them."""
     if n_free < 2:
@@ -53,4 +65,5 @@ def build_defines(n_free: int) -> dict[str, str]:
         "FPI_N_NODES": str(len(plan)),
         "FPI_PLAN_LO": ",".join(str(lo) for lo, _ in plan),
         "FPI_PLAN_HI": ",".join(str(hi) for _, hi in plan),
+        "FPI_PLAN_KID": ",".join(str(k) for k in plan_children(n_free)),
     }

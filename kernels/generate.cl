@@ -26,13 +26,13 @@ inline vec3 v3_arg(real4 v) { return v3((realv)(v.x), (realv)(v.y), (realv)(v.z)
 // Log of each lane's contribution for paths first_path + lane (without the host's
 // constant factors); -inf where the sample is not a valid path.
 inline realv sample_log_contribution(ulong first_path, uint key_lo, uint key_hi, uint stream,
-                                     vec3 q, vec3 omega_s, vec3 omega_r,
+                                     vec3 q, real root_slack, vec3 omega_s, vec3 omega_r,
                                      const WeightParams *wp, vec3 *y, vec3 *beta)
 {
     DrawStream ds;
     draws_init(&ds, first_path, key_lo, key_hi, stream);
     maskv valid;
-    realv log_factor = generate_path(&ds, q, y, beta, &valid);
+    realv log_factor = generate_path(&ds, q, root_slack, y, beta, &valid);
     realv lw = path_log_weight(wp, beta, omega_s, omega_r);
 #if FPI_ESTIMATOR == ESTIMATOR_MEASURE
     lw += log_factor;
@@ -40,6 +40,7 @@ inline realv sample_log_contribution(ulong first_path, uint key_lo, uint key_hi,
     return valid ? lw : (realv)(-INFINITY);
 }
 
+// q4 = (q, N - |q|): the free steps' span and its slack.
 __kernel void generate(const ulong first_chunk, const ulong n_paths,
                        const uint key_lo, const uint key_hi, const uint stream,
                        const real4 q4, const real4 omega_s4, const real4 omega_r4,
@@ -54,8 +55,8 @@ __kernel void generate(const ulong first_chunk, const ulong n_paths,
     for (int j = 0; j < FPI_CHUNK; j += FPI_LANES) {
         ulong first = chunk_start + (ulong)j;
         if (first < n_paths) {
-            realv lw = sample_log_contribution(first, key_lo, key_hi, stream, q, omega_s,
-                                               omega_r, &wp, y, beta);
+            realv lw = sample_log_contribution(first, key_lo, key_hi, stream, q, q4.w,
+                                               omega_s, omega_r, &wp, y, beta);
             real lanes[FPI_LANES];
             lanes_store(lw, lanes);
             for (int l = 0; l < FPI_LANES; ++l)
@@ -92,7 +93,7 @@ __kernel void dump_paths(const ulong first_path, const ulong n_paths,
     DrawStream ds;
     draws_init(&ds, first_path + i0, key_lo, key_hi, stream);
     maskv valid;
-    realv log_factor = generate_path(&ds, v3_arg(q4), y, beta, &valid);
+    realv log_factor = generate_path(&ds, v3_arg(q4), q4.w, y, beta, &valid);
     const ulong row = 3 * (FPI_N_FREE + 1);
     for (int k = 0; k <= FPI_N_FREE; ++k) {
         store_lanes_global(y[k].x, points, i0 * row + 3 * k + 0, row);

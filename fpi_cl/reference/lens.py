@@ -3,33 +3,32 @@ from __future__ import annotations
 
 import numpy as np
 
-from .frame import dot  # noqa: F401  (re-exported for symmetry with the kernel headers)
-
 
 def cap_volume(radius, h):
     return np.pi / 3.0 * h * h * (3.0 * radius - h)
 
 
-def lens_make(r1, r2, d, tiny=1e-30):
-    ds = np.maximum(d, tiny)
-    ha = np.clip((r2 + r1 - ds) * (r2 - r1 + ds) / (2.0 * ds), 0.0, 2.0 * r1)
-    hb = np.clip((r1 + r2 - ds) * (r1 - r2 + ds) / (2.0 * ds), 0.0, 2.0 * r2)
+def lens_make(r1, r2, d, slack, tiny=1e-30):
+    inv = 0.5 / np.maximum(d, tiny)
+    ha = np.clip(slack * (r2 - r1 + d) * inv, 0.0, 2.0 * r1)
+    hb = np.clip(slack * (r1 - r2 + d) * inv, 0.0, 2.0 * r2)
     return ha, hb, cap_volume(r1, ha), cap_volume(r2, hb)
 
 
 def cap_depth(radius, h, u):
     r3 = radius ** 3
-    c = u * h * h * (3.0 * radius - h) / r3
-    a = np.clip(0.5 * c - 1.0, -1.0, 1.0)
-    z = 2.0 * np.cos(2.0 * np.pi / 3.0 - np.arccos(a) / 3.0)
-    s = radius * (1.0 - z)
+    c = np.clip(u * h * h * (3.0 * radius - h) / r3, 0.0, 4.0)
+    x = (2.0 / 3.0) * np.arcsin(np.minimum(0.5 * np.sqrt(c), 1.0))
+    sh, ch = np.sin(0.5 * x), np.cos(0.5 * x)
+    s = 2.0 * radius * sh * (sh + np.sqrt(3.0) * ch)
     f = s * s * (3.0 * radius - s) - c * r3
     fp = 3.0 * s * (2.0 * radius - s)
     s = np.where(fp > 1e-30, s - f / np.where(fp > 1e-30, fp, 1.0), s)
     return np.clip(s, 0.0, h)
 
 
-def lens_sample(lens, r1, r2, d, axis, e1, e2, u_cap, u_rad, u_phi, tiny=1e-30):
+def lens_sample(lens, r1, r2, u_cap, u_rad, u_phi, tiny=1e-30):
+    """(in_a, s, b1, b2): the cap, the depth below its apex, the offset across the axis."""
     ha, hb, va, vb = lens
     pa = va / np.maximum(va + vb, tiny)
     in_a = u_cap <= pa
@@ -37,7 +36,6 @@ def lens_sample(lens, r1, r2, d, axis, e1, e2, u_cap, u_rad, u_phi, tiny=1e-30):
     radius = np.where(in_a, r1, r2)
     h = np.where(in_a, ha, hb)
     s = cap_depth(radius, h, np.minimum(u_depth, 1.0))
-    t = np.where(in_a, r1 - s, d - r2 + s)
     rho = np.sqrt(u_rad * np.maximum(s * (2.0 * radius - s), 0.0))
     phi = 2.0 * np.pi * u_phi
-    return (t[:, None] * axis + rho[:, None] * (np.cos(phi)[:, None] * e1 + np.sin(phi)[:, None] * e2))
+    return in_a, s, rho * np.cos(phi), rho * np.sin(phi)

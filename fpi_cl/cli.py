@@ -1,0 +1,290 @@
+"""The `fpi-cl` command (SPEC §7): devices, solve, bench.
+
+Bad input of any kind (config, flags, files, devices) ends as one line on stderr,
+"error: <message>", exit code 2, no traceback and no output file. Ctrl-C keeps what has
+finished and exits 130. Anything else is a bug and keeps its traceback.
+"""
+from __future__ import annotations
+
+import sys
+import time
+
+import click
+
+from .errors import Interrupted, UserError
+
+EXIT_USAGE = 2
+EXIT_INTERRUPTED = 130          # 128 + SIGINT, as shells report it
+PROGRESS_DELAY = 2.0            # seconds before a progress bar appears (short runs stay quiet)
+
+
+def _error(message: str) -> None:
+    # Keep it to one line whatever the message holds.
+    click.echo("error: " + " ".join(str(message).split()), err=True)
+
+
+class FpiGroup(click.Group):
+    """Turns UserError and click's usage errors into one stderr line and exit 2."""
+
+    def main(self, args=None, prog_name=None, complete_var=None, standalone_mode=True, **extra):
+        if not standalone_mode:
+            return super().main(args, prog_name, complete_var, standalone_mode, **extra)
+        try:
+            code = super().main(args, prog_name or "fpi-cl", complete_var,
+                                standalone_mode=False, **extra)
+        except UserError as err:
+            _error(err)
+            sys.exit(EXIT_USAGE)
+        except click.exceptions.NoArgsIsHelpError as err:    # bare `fpi-cl`: show the help
+            err.show()
+            sys.exit(err.exit_code)
+        except click.UsageError as err:
+            hint = f" (see '{err.ctx.command_path} --help')" if err.ctx is not None else ""
+            _error(err.format_message().rstrip(".") + hint)
+            sys.exit(EXIT_USAGE)
+        except click.ClickException as err:
+            _error(err.format_message())
+            sys.exit(err.exit_code)
+        except click.Abort:
+            # Ctrl-C outside the parts that handle it themselves.
+            click.echo("interrupted", err=True)
+            sys.exit(EXIT_INTERRUPTED)
+        sys.exit(code if isinstance(code, int) else 0)
+
+
+class Count(click.ParamType):
+    """A positive integer that also takes 1e6 and 1_000_000."""
+    name = "N"
+
+    def __init__(self, minimum=1, maximum=None):
+        self.minimum, self.maximum = minimum, maximum
+
+    def convert(self, value, param, ctx):
+        if isinstance(value, int) and not isinstance(value, bool):
+            n = value
+        else:
+            text = str(value).strip().replace("_", "")
+            try:
+                n = int(text)
+            except ValueError:
+                try:
+                    f = float(text)
+                except ValueError:
+                    f = None
+                if f is None or not f.is_integer():
+                    self.fail(f"{value!r} is not an integer", param, ctx)
+                n = int(f)
+        if n < self.minimum or (self.maximum is not None and n > self.maximum):
+            top = f" and <= {self.maximum}" if self.maximum is not None else ""
+            self.fail(f"must be >= {self.minimum}{top} (got {n})", param, ctx)
+        return n
+
+
+class LazyProgress:
+    """Progress callback for solve: counts paths, and shows progress on stderr only once
+    the run has lasted PROGRESS_DELAY seconds. A terminal gets a click progress bar; a
+    log file (batch jobs) gets a plain line every LOG_EVERY seconds instead, as a bar
+    cannot redraw there."""
+
+    LOG_EVERY = 30.0
+
+    def __init__(self, total: int, label: str):
+        self.total, self.label = total, label
+        self.start = time.time()
+        self.done = 0
+        self.bar = None
+        self.last_log = self.start
+
+    def __call__(self, n: int) -> None:
+        self.done += n
+        if self.bar is not None:
+            self.bar.update(n)
+            return
+        now = time.time()
+        if now - self.start < PROGRESS_DELAY:
+            return
+        if sys.stderr.isatty():
+            self.bar = click.progressbar(length=self.total, label=self.label, file=sys.stderr,
+                                         show_eta=True, show_percent=True)
+            self.bar.__enter__()
+            # Count the time before the bar appeared, or the first ETA is too short.
+            self.bar.start = self.start
+            self.bar.update(self.done)
+        elif now - self.last_log >= self.LOG_EVERY:
+            self.last_log = now
+            click.echo(f"{self.label}: {100 * self.done / max(self.total, 1):.0f}% of "
+                       f"{self.total:,} paths after {now - self.start:.0f} s", err=True)
+
+    def close(self) -> None:
+        if self.bar is not None:
+            self.bar.__exit__(None, None, None)
+            self.bar = None
+
+
+def _version() -> str:
+    try:
+        from importlib.metadata import version
+        return version("fpi-cl")
+    except Exception:       # running from a tree that is not installed
+        return "unknown"
+
+
+@click.group(cls=FpiGroup, context_settings={"help_option_names": ["-h", "--help"]})
+@click.version_option(_version(), prog_name="fpi-cl")
+def main():
+    """Radiative transfer with the Feynman path integral formulation, on OpenCL devices."""
+
+
+# --- devices --------------------------------------------------------------------------
+
+def _device_type(cl, dev) -> str:
+    for flag, name in ((cl.device_type.GPU, "GPU"), (cl.device_type.CPU, "CPU"),
+                       (cl.device_type.ACCELERATOR, "accelerator")):
+        if dev.type & flag:
+            return name
+    return cl.device_type.to_string(dev.type)
+
+
+@main.command()
+def devices():
+    """List OpenCL platforms and devices, numbered for --device."""
+    import pyopencl as cl
+
+    from . import device as devmod
+    found = devmod.all_devices()
+    if not found:
+        raise UserError("no OpenCL device found (is an ICD such as pocl-opencl-icd installed?)")
+    try:
+        default = devmod.select_device(None)
+    except UserError:
+        default = None      # a bad PYOPENCL_CTX only matters to runs without --device
+    rows = []
+    for i, (plat, dev) in enumerate(found):
+        rows.append((str(i) + ("*" if dev == default else ""), dev.name.strip(), plat.name.strip(),
+                     _device_type(cl, dev), str(dev.max_compute_units),
+                     f"{dev.global_mem_size / 2 ** 30:.1f} GiB",
+                     "yes" if dev.double_fp_config else "no"))
+    heads = ("#", "device", "platform", "type", "units", "memory", "double")
+    widths = [max(len(h), *(len(r[k]) for r in rows)) for k, h in enumerate(heads)]
+    click.echo("  ".join(h.ljust(w) for h, w in zip(heads, widths)).rstrip())
+    for r in rows:
+        click.echo("  ".join(c.ljust(w) for c, w in zip(r, widths)).rstrip())
+    if default is not None:
+        click.echo("* used without --device (PYOPENCL_CTX, else the first GPU, else the first CPU)")
+
+
+# --- solve ----------------------------------------------------------------------------
+
+def _emit(text: str, out, what: str) -> None:
+    from .output import write_atomic
+    if out:
+        write_atomic(out, text)
+        click.echo(f"wrote {what} to {out}", err=True)
+    else:
+        click.echo(text, nl=False)
+
+
+@main.command()
+@click.argument("config", metavar="CONFIG")
+@click.option("--device", "device_spec", metavar="D",
+              help="Index from `fpi-cl devices` or a name substring.")
+@click.option("--paths", type=Count(1), help="Paths per boundary condition (overrides the config).")
+@click.option("--seed", type=Count(0, 2 ** 64 - 1), help="Random seed (overrides the config).")
+@click.option("--out", type=click.Path(dir_okay=False), metavar="FILE",
+              help="Write the results to FILE (atomically) instead of stdout.")
+@click.option("--format", "fmt", type=click.Choice(["table", "json", "csv"]), default="table",
+              show_default=True)
+@click.pass_context
+def solve(ctx, config, device_spec, paths, seed, out, fmt):
+    """Evaluate G_M for every boundary condition of the YAML CONFIG."""
+    from .config import load_solve_config, parse_solve_config
+    from .device import open_device
+    from .geometry import boundary_conditions
+    from .output import check_writable, format_csv, format_json, format_table
+    from .solve import solve as run_solve
+
+    cfg = load_solve_config(config)
+    updates = {k: v for k, v in (("paths", paths), ("seed", seed)) if v is not None}
+    if updates:
+        cfg = parse_solve_config({**cfg.model_dump(exclude_none=True), **updates}, str(config))
+    if out:
+        check_writable(out)
+    swept = bool(cfg.sweep and cfg.sweep.receiver_angle_deg)
+    n_bc = len(boundary_conditions(cfg))
+
+    def render(results, dev):
+        if fmt == "json":
+            return format_json(results, swept)
+        if fmt == "csv":
+            return format_csv(results, swept)
+        return format_table(results, cfg, dev.label if dev is not None else None)
+
+    progress = LazyProgress(n_bc * cfg.paths, f"{n_bc} condition{'s' * (n_bc != 1)}")
+    dev = None
+    try:
+        dev = open_device(device_spec)
+        results = run_solve(cfg, device=dev, progress=progress)
+    except (Interrupted, KeyboardInterrupt) as err:
+        progress.close()
+        finished = err.finished if isinstance(err, Interrupted) else []
+        if finished:
+            _emit(render(finished, dev), out, f"{len(finished)} finished results")
+            click.echo(f"interrupted: {len(finished)} of {n_bc} conditions finished "
+                       f"({'written to ' + str(out) if out else 'shown above'})", err=True)
+        else:
+            click.echo("interrupted before any condition finished: nothing written", err=True)
+        ctx.exit(EXIT_INTERRUPTED)
+    finally:
+        progress.close()
+    _emit(render(results, dev), out, f"{len(results)} results")
+
+
+# --- bench ----------------------------------------------------------------------------
+
+def _segment_list(ctx, param, value):
+    if value is None:
+        return None
+    try:
+        segs = tuple(int(s) for s in value.split(",") if s.strip())
+    except ValueError:
+        raise click.BadParameter(f"must be comma-separated integers, e.g. 6,18,66 (got {value!r})")
+    if not segs or min(segs) < 4:
+        raise click.BadParameter(f"needs integers >= 4 (M < 4 has no path space; got {value!r})")
+    return segs
+
+
+@main.command()
+@click.option("--device", "device_spec", metavar="D",
+              help="Index from `fpi-cl devices` or a name substring.")
+@click.option("--segments", callback=_segment_list, metavar="M,M,...",
+              help="Segment counts to time, e.g. 6,18,66 (default 6,18,66,258).")
+@click.option("--paths", type=Count(1), help="Paths per measurement.")
+@click.option("--precision", type=click.Choice(["float", "double", "both"]), default=None,
+              help="Path geometry precision (default both).")
+@click.option("--format", "fmt", type=click.Choice(["table", "json"]), default="table",
+              show_default=True)
+@click.pass_context
+def bench(ctx, device_spec, segments, paths, precision, fmt):
+    """Measure solver throughput (paths/s) per segment count and precision."""
+    from . import bench as benchmod
+    from .output import format_rows_json, format_rows_table
+
+    kwargs = {"device": device_spec, "paths": paths,
+              "echo": lambda msg="": click.echo(msg, err=True)}   # notes: stdout stays data
+    if segments is not None:
+        kwargs["segments"] = segments
+    if precision is not None:
+        kwargs["precisions"] = ("float", "double") if precision == "both" else (precision,)
+    try:
+        rows = benchmod.run(**kwargs)
+    except (Interrupted, KeyboardInterrupt) as err:
+        rows = list(err.finished) if isinstance(err, Interrupted) else []
+        if rows:
+            click.echo(format_rows_json(rows) if fmt == "json" else format_rows_table(rows), nl=False)
+        click.echo(f"interrupted: {len(rows)} measurements finished", err=True)
+        ctx.exit(EXIT_INTERRUPTED)
+    click.echo(format_rows_json(rows) if fmt == "json" else format_rows_table(rows), nl=False)
+
+
+if __name__ == "__main__":
+    main()
