@@ -78,7 +78,7 @@ def split_children(r1, r2, g1, g2, rho2):
 
 
 def split_point(r, d, slack, n1, n2, u0, u1, u2, u3, midpoint="bridge"):
-    """Returns (log 1/g(y), y, ok, (d1, slack1), (d2, slack2))."""
+    """Returns (log 1/g(y), (y, r - y), ok, (d1, slack1), (d2, slack2))."""
     axis, e1, e2 = _frame(r)
     r1, r2, n = float(n1), float(n2), float(n1 + n2)
     lens = lens_make(r1, r2, d, slack)
@@ -112,11 +112,34 @@ def split_point(r, d, slack, n1, n2, u0, u1, u2, u3, midpoint="bridge"):
         if w >= 1.0:
             a, b1, b2, g1, g2 = a_l, b1_l, b2_l, g1_l, g2_l
             log_factor = log_volume
+            if midpoint == "bridge" and n1 == 2 and n2 == 2:
+                w_lens = np.minimum(0.2 + 0.4 * d, 1.0)
+                radial = u0 > w_lens
+                u0r = (u0 - w_lens) / np.maximum(1.0 - w_lens, 1e-30)
+                from_end = u0r > 0.5
+                rr = 2.0 * u1
+                ct = 1.0 - 2.0 * u2
+                st = np.sqrt(np.maximum(1.0 - ct * ct, 0.0))
+                phi = 2.0 * np.pi * u3
+                a_r = np.where(from_end, d, 0.0) + rr * ct - mean_par
+                a = np.where(radial, a_r, a)
+                b1 = np.where(radial, rr * st * np.cos(phi), b1)
+                b2 = np.where(radial, rr * st * np.sin(phi), b2)
+                g1 = np.where(radial, room1 - a_r, g1)
+                g2 = np.where(radial, room2 + a_r, g2)
+                rho2 = b1 * b1 + b2 * b2
+                len1 = (2.0 - g1) ** 2 + rho2
+                len2 = (2.0 - g2) ** 2 + rho2
+                near = 0.5 * (1.0 - w_lens) / (8.0 * np.pi)
+                density = (w_lens / volume + near * (np.where(len1 <= 4.0, 1.0 / len1, 0.0)
+                                                     + np.where(len2 <= 4.0, 1.0 / len2, 0.0)))
+                lens_point = lens_point & ~radial
+                log_factor = -np.log(density)
         else:
             rho = np.minimum(d / n, 1.0 - 1e-6)
             kappa = rho * (3.0 - rho * rho) / (1.0 - rho * rho)
             var_par, var_perp = tilted_step_variances(kappa)
-            bridge = r1 * r2 / n
+            bridge = r1 * r2 / (n - 1.0)
             cov_par, cov_perp = bridge * var_par, bridge * var_perp
             u0g = np.maximum((u0 - w) / (1.0 - w), 1e-30)
             rad12 = np.sqrt(-2.0 * np.log(u1))
@@ -132,9 +155,10 @@ def split_point(r, d, slack, n1, n2, u0, u1, u2, u3, midpoint="bridge"):
             normal = (2.0 * np.pi) ** -1.5 / (np.sqrt(cov_par) * cov_perp) * np.exp(-0.5 * quad)
             log_factor = -np.log((1.0 - w) * normal + w / volume)
     y = (mean_par + a)[:, None] * axis + b1[:, None] * e1 + b2[:, None] * e2
+    rest = ((r2 / n) * d - a)[:, None] * axis - b1[:, None] * e1 - b2[:, None] * e2
     inside, d1, s1, d2, s2 = split_children(r1, r2, g1, g2, b1 * b1 + b2 * b2)
     ok = (lens_point | inside) & (volume > 0.0)
-    return log_factor, y, ok, (d1, s1), (d2, s2)
+    return log_factor, (y, rest), ok, (d1, s1), (d2, s2)
 
 
 def generate_paths(paths, q, n_free: int, seed: int, stream: int = 0,
@@ -148,16 +172,15 @@ def generate_paths(paths, q, n_free: int, seed: int, stream: int = 0,
     y = np.zeros((count, n_free + 1, 3))
     beta = np.zeros((count, n_free, 3))
     y[:, n_free] = q
-    span = [None] * len(plan)
+    span = [None] * len(plan)      # (vector, length, slack) of each node's span
     q_len = float(np.linalg.norm(q))
-    span[0] = (np.full(count, q_len), np.full(count, n_free - q_len))
+    span[0] = (np.broadcast_to(q, (count, 3)), np.full(count, q_len), np.full(count, n_free - q_len))
     log_factor = np.zeros(count)
     valid = np.ones(count, dtype=bool)
     with np.errstate(invalid="ignore", divide="ignore"):
         for k, (lo, hi) in enumerate(plan):
             n = hi - lo
-            r = y[:, hi] - y[:, lo]
-            d, slack = span[k]
+            r, d, slack = span[k]
             if n == 2:
                 lf, beta[:, lo], beta[:, lo + 1] = circle_steps(r, d, slack, ds.next(), precision)
                 y[:, lo + 1] = y[:, lo] + beta[:, lo]
@@ -169,8 +192,9 @@ def generate_paths(paths, q, n_free: int, seed: int, stream: int = 0,
             else:
                 u0, u1, u2, u3 = ds.next(), ds.next(), ds.next(), ds.next()
                 n1 = n // 2
-                lf, rel, ok, span[kids[k]], span[kids[k] + 1] = split_point(
+                lf, (rel, rest), ok, first, second = split_point(
                     r, d, slack, n1, n - n1, u0, u1, u2, u3, midpoint)
+                span[kids[k]], span[kids[k] + 1] = (rel, *first), (rest, *second)
                 valid &= ok
                 y[:, lo + n1] = y[:, lo] + rel
             log_factor = log_factor + lf
