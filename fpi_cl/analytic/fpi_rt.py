@@ -10,9 +10,9 @@ This is what the closed-form Poisson–Gaussian series in fpi_cl/weights.py clai
 equal; here nothing is expanded, so it is an independent check of that series.
 
 For large x the oscillating integrand cancels to a tiny result: the integrand is bounded
-by that of K(0), so about log10(K(0)/K(x)) digits are lost. The working precision is
-raised until at least `dps` - 15 digits remain after that loss, and the quadrature's own
-error estimate must be below 1e-12 relative, else an ArithmeticError is raised.
+by that of K(0), so about log10(K(0)/K(x)) digits are lost. The working precision starts
+at `dps` and is raised until at least 15 digits survive that loss; the quadrature's own
+error estimate must then be below 1e-12 relative, else an ArithmeticError is raised.
 """
 from __future__ import annotations
 
