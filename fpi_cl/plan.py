@@ -1,14 +1,18 @@
 """The fixed plan of the free-step generator (SPEC §2), shared by kernels and reference.
 
-A path of N free steps is built breadth first from the span (0, N): a span of n >= 4
+A path of N free steps is built depth first from the span (0, N): a span of n >= 4
 steps is split at lo + n // 2 (unequal halves make every N >= 2 reachable), a span of
-3 is a cap and a span of 2 a circle. The plan is data known at build time, so the
-kernel loop has no data-dependent branches and every work-item draws its uniforms in
-the same order.
+3 is a cap and a span of 2 a circle. Depth first, the leaves emit the steps in path
+order, so joints are weighed as they appear and pending spans fit in a stack of
+~log2(N) slots: memory per path does not grow with M. The plan is data known at build
+time, so the kernel loop has no data-dependent branches and every work-item draws its
+uniforms in the same order.
+
+Slots: a node reads its span from slot s; a split writes its second half to slot s and
+its first half to slot s + 1, which the next node (the first half) reads.
 """
 from __future__ import annotations
 
-from collections import deque
 from functools import lru_cache
 
 # Uniforms each node kind consumes, in this order (kernels/paths.clh, reference/paths.py).
@@ -26,36 +30,29 @@ def node_kind(n: int) -> str:
 
 
 @lru_cache(maxsize=None)
-def plan_children(n_free: int) -> tuple[int, ...]:
-    """For each node, the index of its first child node (the second follows), or -1."""
-    plan = generator_plan(n_free)
-    index = {span: i for i, span in enumerate(plan)}
-    out = []
-    for lo, hi in plan:
-        n = hi - lo
-        out.append(index[(lo, lo + n // 2)] if n >= 4 else -1)
-    return tuple(out)
-
-
-@lru_cache(maxsize=None)
-def generator_plan(n_free: int) -> tuple[tuple[int, int], ...]:
-    """Spans (lo, hi) in the order the generator visits them."""
+def generator_plan(n_free: int) -> tuple[tuple[int, int, int], ...]:
+    """Nodes (lo, hi, slot) in the order the generator visits them (pre-order)."""
     if n_free < 2:
         raise ValueError("the generator needs at least 2 free steps (M >= 4)")
-    plan, queue = [], deque([(0, n_free)])
-    while queue:
-        lo, hi = queue.popleft()
-        plan.append((lo, hi))
+    plan, stack = [], [(0, n_free)]
+    while stack:
+        slot = len(stack) - 1
+        lo, hi = stack.pop()
+        plan.append((lo, hi, slot))
         n = hi - lo
         if n >= 4:
             mid = lo + n // 2
-            queue.append((lo, mid))
-            queue.append((mid, hi))
+            stack.append((mid, hi))     # slot `slot`
+            stack.append((lo, mid))     # slot `slot + 1`, visited next
     return tuple(plan)
 
 
+def slots(n_free: int) -> int:
+    return 1 + max(s for _, _, s in generator_plan(n_free)) + 1
+
+
 def uniforms_per_path(n_free: int) -> int:
-    return sum(UNIFORMS[node_kind(hi - lo)] for lo, hi in generator_plan(n_free))
+    return sum(UNIFORMS[node_kind(hi - lo)] for lo, hi, _ in generator_plan(n_free))
 
 
 def build_defines(n_free: int) -> dict[str, str]:
@@ -63,7 +60,7 @@ def build_defines(n_free: int) -> dict[str, str]:
     return {
         "FPI_N_FREE": str(n_free),
         "FPI_N_NODES": str(len(plan)),
-        "FPI_PLAN_LO": ",".join(str(lo) for lo, _ in plan),
-        "FPI_PLAN_HI": ",".join(str(hi) for _, hi in plan),
-        "FPI_PLAN_KID": ",".join(str(k) for k in plan_children(n_free)),
+        "FPI_N_SLOTS": str(slots(n_free)),
+        "FPI_PLAN_SPAN": ",".join(str(hi - lo) for lo, hi, _ in plan),
+        "FPI_PLAN_SLOT": ",".join(str(s) for _, _, s in plan),
     }

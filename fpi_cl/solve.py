@@ -35,6 +35,7 @@ MIDPOINT_CODES = {"bridge": 0, "uniform": 1, "dissertation": 2}
 FIRST_LAUNCH_ITEMS = 1 << 10
 MAX_LAUNCH_ITEMS = 1 << 22
 LAUNCH_SECONDS = (0.1, 0.8)
+DEGENERATE_SPAN = 1e-6   # the kernels' SPAN_MIN in float (paths.clh)
 
 
 @dataclass
@@ -141,7 +142,7 @@ class GenerationSolver:
         k = self._kernels.get(key)
         if k is None:
             k = self._kernels[key] = self.cl.Kernel(self.program(ws), name)
-        if self.group is None:
+        if name == "generate" and self.group is None:
             self.group = self.device.work_group_size(k, self.config.work_group_size)
         return k
 
@@ -208,6 +209,10 @@ class GenerationSolver:
         self.last_kernel_seconds = kernel_ns * 1e-9
         est = logsum.estimate(stream.total(), ws.log_scale, per_valid=self.config.estimator == "uniform")
         warning = est.warning
+        if bc.n_free == 2 and float(np.linalg.norm(bc.q)) < DEGENERATE_SPAN:
+            # G_4 = Δs^-3 ∫ W dψ / |q| diverges at q = 0; the circle's span is floored.
+            warning = "; ".join(filter(None, [warning, "|q| = 0 with M = 4: G_4 diverges here "
+                                              "(the value uses |q| floored at the span guard)"]))
         if ws.table_error is not None and ws.table_error > 1e-5:
             warning = "; ".join(filter(None, [warning, f"weight table error {ws.table_error:.2g} > 1e-5"]))
         return Result(bc.arclength, bc.receiver_angle_deg, est.value, est.log10, est.rel_stderr,
@@ -295,17 +300,20 @@ class Probe:
         return out[:count_paths]
 
     def paths(self, first: int, count: int, seed: int):
-        """(points (count, N+1, 3), log F, log W, valid) for paths first..first+count-1."""
+        """(points (count, N+1, 3), log F, log W, valid) for paths first..first+count-1;
+        points are the partial sums of the kernel's steps (the kernel keeps no points)."""
         cl, s = self.cl, self.solver
         lanes, n_free = s.lanes, self.bc.n_free
         items = -(-count // lanes)
         padded = items * lanes
-        pts = np.empty((padded, n_free + 1, 3), s.real)
+        steps = np.empty((padded, n_free, 3), s.real)
         lf, lw = np.empty(padded, s.real), np.empty(padded, s.real)
         valid = np.empty(padded, np.int32)
-        bufs = [self._buf(a.nbytes) for a in (pts, lf, lw, valid)]
+        bufs = [self._buf(a.nbytes) for a in (steps, lf, lw, valid)]
         self._run("dump_paths", items, np.uint64(first), np.uint64(padded),
                   *s.bc_args(self.bc, seed), *s.weight_args(self.ws), *bufs)
-        for a, b in zip((pts, lf, lw, valid), bufs):
+        for a, b in zip((steps, lf, lw, valid), bufs):
             cl.enqueue_copy(s.device.queue, a, b)
-        return pts[:count], lf[:count], lw[:count], valid[:count].astype(bool)
+        steps = steps[:count].astype(np.float64)
+        points = np.concatenate([np.zeros((count, 1, 3)), np.cumsum(steps, axis=1)], axis=1)
+        return points, lf[:count], lw[:count], valid[:count].astype(bool)

@@ -42,7 +42,8 @@ def _log_terms(t: np.ndarray, lam: float, mu: float, eps: float, first: int) -> 
     a = eps * eps + k * mu
     with np.errstate(divide="ignore"):
         log_lam = math.log(lam) if lam > 0 else -math.inf
-    coef = np.where(k > 0, k * log_lam, 0.0) - gammaln(k + 1.0) - 1.5 * np.log(2.0 * np.pi * a)
+    with np.errstate(invalid="ignore"):   # 0 * log 0 at k = 0 when λ = 0, discarded
+        coef = np.where(k > 0, k * log_lam, 0.0) - gammaln(k + 1.0) - 1.5 * np.log(2.0 * np.pi * a)
     return coef[None, :] - np.asarray(t, dtype=np.float64).reshape(-1, 1) / (2.0 * a[None, :])
 
 

@@ -9,8 +9,8 @@
 #include "philox.clh"
 #include "frame.clh"
 #include "lens.clh"
-#include "paths.clh"
 #include "weights.clh"
+#include "paths.clh"
 #include "reduce.clh"
 
 #define ESTIMATOR_MEASURE 0
@@ -23,17 +23,31 @@
 
 inline vec3 v3_arg(real4 v) { return v3((realv)(v.x), (realv)(v.y), (realv)(v.z)); }
 
-// Log of each lane's contribution for paths first_path + lane (without the host's
-// constant factors); -inf where the sample is not a valid path.
-inline realv sample_log_contribution(ulong first_path, uint key_lo, uint key_hi, uint stream,
-                                     vec3 q, real root_slack, vec3 omega_s, vec3 omega_r,
-                                     const WeightParams *wp, vec3 *y, vec3 *beta)
+// One path per lane for paths first_path + lane: log mass factor, log-weight (all M-1
+// joints) and validity; steps_out non-null stores the steps too.
+inline realv weighed_path(ulong first_path, uint key_lo, uint key_hi, uint stream, vec3 q,
+                          real root_slack, vec3 omega_s, vec3 omega_r, const WeightParams *wp,
+                          __global real *steps_out, realv *log_weight, maskv *valid)
 {
     DrawStream ds;
     draws_init(&ds, first_path, key_lo, key_hi, stream);
+    StepSink sink = {wp, omega_s, (realv)(R(0.0)), 0, steps_out};
+    realv log_factor = generate_path(&ds, q, root_slack, &sink, valid);
+    vec3 turn = v3_sub(omega_r, sink.prev);                  // the last joint, into ω_R
+    *log_weight = sink.log_weight + joint_log_weight(wp, v3_dot(turn, turn));
+    return log_factor;
+}
+
+// Log of each lane's contribution (without the host's constant factors); -inf where the
+// sample is not a valid path.
+inline realv sample_log_contribution(ulong first_path, uint key_lo, uint key_hi, uint stream,
+                                     vec3 q, real root_slack, vec3 omega_s, vec3 omega_r,
+                                     const WeightParams *wp)
+{
+    realv lw;
     maskv valid;
-    realv log_factor = generate_path(&ds, q, root_slack, y, beta, &valid);
-    realv lw = path_log_weight(wp, beta, omega_s, omega_r);
+    realv log_factor = weighed_path(first_path, key_lo, key_hi, stream, q, root_slack,
+                                    omega_s, omega_r, wp, 0, &lw, &valid);
 #if FPI_ESTIMATOR == ESTIMATOR_MEASURE
     lw += log_factor;
 #endif
@@ -49,14 +63,13 @@ __kernel void generate(const ulong first_chunk, const ulong n_paths,
 {
     WeightParams wp = WEIGHT_PARAMS_INIT;
     vec3 q = v3_arg(q4), omega_s = v3_arg(omega_s4), omega_r = v3_arg(omega_r4);
-    vec3 y[FPI_N_FREE + 1], beta[FPI_N_FREE];
     Record rec = record_empty();
     ulong chunk_start = (first_chunk + get_global_id(0)) * FPI_CHUNK;
     for (int j = 0; j < FPI_CHUNK; j += FPI_LANES) {
         ulong first = chunk_start + (ulong)j;
         if (first < n_paths) {
             realv lw = sample_log_contribution(first, key_lo, key_hi, stream, q, q4.w,
-                                               omega_s, omega_r, &wp, y, beta);
+                                               omega_s, omega_r, &wp);
             real lanes[FPI_LANES];
             lanes_store(lw, lanes);
             for (int l = 0; l < FPI_LANES; ++l)
@@ -75,34 +88,27 @@ inline void store_lanes_global(realv v, __global real *out, ulong base, ulong st
         out[base + (ulong)l * stride] = lanes[l];
 }
 
-// Diagnostic twin of `generate`: writes every path's points, log mass factor, log-weight
+// Diagnostic twin of `generate`: writes every path's steps, log mass factor, log-weight
 // and validity instead of reducing (tests compare them with the numpy reference).
-// Work-item i writes paths first_path + i L + lane.
+// Work-item i writes paths first_path + i L + lane; steps are (path, step, xyz).
 __kernel void dump_paths(const ulong first_path, const ulong n_paths,
                          const uint key_lo, const uint key_hi, const uint stream,
                          const real4 q4, const real4 omega_s4, const real4 omega_r4,
                          WEIGHT_PARAM_ARGS,
-                         __global real *points, __global real *log_factors,
+                         __global real *steps, __global real *log_factors,
                          __global real *log_weights, __global int *valid_out)
 {
     WeightParams wp = WEIGHT_PARAMS_INIT;
     ulong i0 = get_global_id(0) * FPI_LANES;
     if (i0 >= n_paths)
         return;
-    vec3 y[FPI_N_FREE + 1], beta[FPI_N_FREE];
-    DrawStream ds;
-    draws_init(&ds, first_path + i0, key_lo, key_hi, stream);
+    realv lw;
     maskv valid;
-    realv log_factor = generate_path(&ds, v3_arg(q4), q4.w, y, beta, &valid);
-    const ulong row = 3 * (FPI_N_FREE + 1);
-    for (int k = 0; k <= FPI_N_FREE; ++k) {
-        store_lanes_global(y[k].x, points, i0 * row + 3 * k + 0, row);
-        store_lanes_global(y[k].y, points, i0 * row + 3 * k + 1, row);
-        store_lanes_global(y[k].z, points, i0 * row + 3 * k + 2, row);
-    }
+    realv log_factor = weighed_path(first_path + i0, key_lo, key_hi, stream, v3_arg(q4), q4.w,
+                                    v3_arg(omega_s4), v3_arg(omega_r4), &wp,
+                                    steps + i0 * FPI_N_FREE * 3, &lw, &valid);
     store_lanes_global(log_factor, log_factors, i0, 1);
-    store_lanes_global(path_log_weight(&wp, beta, v3_arg(omega_s4), v3_arg(omega_r4)),
-                       log_weights, i0, 1);
+    store_lanes_global(lw, log_weights, i0, 1);
     int flags[FPI_LANES];
     mask_store(valid, flags);
     for (int l = 0; l < FPI_LANES; ++l)

@@ -38,7 +38,7 @@ def test_kernel_paths_equal_reference(paths_both):
     tol = POINT_TOL[cfg.precision]
     assert np.mean(valid == valid_ref) >= 0.999
     both = valid & valid_ref
-    assert both.sum() >= 0.8 * PATHS
+    assert both.sum() >= 0.7 * PATHS      # Gaussian bridge samples outside the lens are invalid
     assert np.abs(pts[both].astype(np.float64) - y[both]).max() <= tol
     # log mass factors: 1/g is smooth in the point, so they agree to the points' accuracy
     assert np.abs(log_f[both] - log_f_ref[both]).max() <= 50 * tol

@@ -3,7 +3,7 @@ from __future__ import annotations
 
 import numpy as np
 
-from ..plan import generator_plan, plan_children
+from ..plan import generator_plan
 from .frame import axis_of, dot, frame_basis
 from .lens import lens_make, lens_sample
 from .philox import DrawStream
@@ -69,11 +69,11 @@ def tilted_step_variances(kappa):
     return np.where(small, small_par, big_par), np.where(small, small_perp, big_perp)
 
 
-def split_children(r1, r2, g1, g2, rho2):
+def split_children(r1, r2, t1, t2, g1, g2, rho2):
     q1 = g1 * (2.0 * r1 - g1) - rho2
     q2 = g2 * (2.0 * r2 - g2) - rho2
-    d1 = np.sqrt(np.maximum(r1 * r1 - q1, 0.0))
-    d2 = np.sqrt(np.maximum(r2 * r2 - q2, 0.0))
+    d1 = np.sqrt(t1 * t1 + rho2)
+    d2 = np.sqrt(t2 * t2 + rho2)
     return (q1 >= 0.0) & (q2 >= 0.0), d1, np.maximum(q1, 0.0) / (r1 + d1), d2, np.maximum(q2, 0.0) / (r2 + d2)
 
 
@@ -154,48 +154,43 @@ def split_point(r, d, slack, n1, n2, u0, u1, u2, u3, midpoint="bridge"):
             quad = a * a / cov_par + (b1 * b1 + b2 * b2) / cov_perp
             normal = (2.0 * np.pi) ** -1.5 / (np.sqrt(cov_par) * cov_perp) * np.exp(-0.5 * quad)
             log_factor = -np.log((1.0 - w) * normal + w / volume)
-    y = (mean_par + a)[:, None] * axis + b1[:, None] * e1 + b2[:, None] * e2
-    rest = ((r2 / n) * d - a)[:, None] * axis - b1[:, None] * e1 - b2[:, None] * e2
-    inside, d1, s1, d2, s2 = split_children(r1, r2, g1, g2, b1 * b1 + b2 * b2)
+    t1, t2 = mean_par + a, (r2 / n) * d - a
+    y = t1[:, None] * axis + b1[:, None] * e1 + b2[:, None] * e2
+    rest = t2[:, None] * axis - b1[:, None] * e1 - b2[:, None] * e2
+    inside, d1, s1, d2, s2 = split_children(r1, r2, t1, t2, g1, g2, b1 * b1 + b2 * b2)
     ok = (lens_point | inside) & (volume > 0.0)
     return log_factor, (y, rest), ok, (d1, s1), (d2, s2)
 
 
 def generate_paths(paths, q, n_free: int, seed: int, stream: int = 0,
                    precision: str = "float", midpoint: str = "bridge"):
-    """Paths for the given indices: (points (P, N+1, 3), steps (P, N, 3), log F (P,), valid (P,))."""
+    """Paths for the given indices, in the kernel's depth-first order:
+    (points (P, N+1, 3) = partial sums of the steps, steps (P, N, 3), log F (P,), valid (P,))."""
     paths = np.asarray(paths, dtype=np.uint64)
     count = paths.shape[0]
     q = np.asarray(q, dtype=np.float64)
     ds = DrawStream(paths, seed, stream, precision)
-    plan, kids = generator_plan(n_free), plan_children(n_free)
-    y = np.zeros((count, n_free + 1, 3))
     beta = np.zeros((count, n_free, 3))
-    y[:, n_free] = q
-    span = [None] * len(plan)      # (vector, length, slack) of each node's span
     q_len = float(np.linalg.norm(q))
-    span[0] = (np.broadcast_to(q, (count, 3)), np.full(count, q_len), np.full(count, n_free - q_len))
+    slots = {0: (np.broadcast_to(q, (count, 3)), np.full(count, q_len), np.full(count, n_free - q_len))}
     log_factor = np.zeros(count)
     valid = np.ones(count, dtype=bool)
     with np.errstate(invalid="ignore", divide="ignore"):
-        for k, (lo, hi) in enumerate(plan):
+        for lo, hi, slot in generator_plan(n_free):
             n = hi - lo
-            r, d, slack = span[k]
+            r, d, slack = slots[slot]
             if n == 2:
                 lf, beta[:, lo], beta[:, lo + 1] = circle_steps(r, d, slack, ds.next(), precision)
-                y[:, lo + 1] = y[:, lo] + beta[:, lo]
             elif n == 3:
                 u0, u1, u2 = ds.next(), ds.next(), ds.next()
                 lf, beta[:, lo], beta[:, lo + 1], beta[:, lo + 2] = cap_steps(r, d, slack, u0, u1, u2, precision)
-                y[:, lo + 1] = y[:, lo] + beta[:, lo]
-                y[:, lo + 2] = y[:, lo + 1] + beta[:, lo + 1]
             else:
                 u0, u1, u2, u3 = ds.next(), ds.next(), ds.next(), ds.next()
                 n1 = n // 2
-                lf, (rel, rest), ok, first, second = split_point(
+                lf, (first_vec, second_vec), ok, first, second = split_point(
                     r, d, slack, n1, n - n1, u0, u1, u2, u3, midpoint)
-                span[kids[k]], span[kids[k] + 1] = (rel, *first), (rest, *second)
+                slots[slot], slots[slot + 1] = (second_vec, *second), (first_vec, *first)
                 valid &= ok
-                y[:, lo + n1] = y[:, lo] + rel
             log_factor = log_factor + lf
-    return y, beta, log_factor, valid
+    points = np.concatenate([np.zeros((count, 1, 3)), np.cumsum(beta, axis=1)], axis=1)
+    return points, beta, log_factor, valid
