@@ -7,7 +7,7 @@
 """
 from .config import SolveConfig, load_solve_config, parse_solve_config
 from .errors import Interrupted, NoDeviceError, UserError
-from .solve import Result, solve
+from .solver import Result, solve
 
 __version__ = "0.1.0"
 __all__ = ["solve", "Result", "SolveConfig", "load_solve_config", "parse_solve_config",

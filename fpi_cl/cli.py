@@ -16,6 +16,8 @@ from .errors import Interrupted, UserError
 EXIT_USAGE = 2
 EXIT_INTERRUPTED = 130          # 128 + SIGINT, as shells report it
 PROGRESS_DELAY = 2.0            # seconds before a progress bar appears (short runs stay quiet)
+# click >= 8.2 raises this for a bare `fpi-cl`; older versions show the help themselves.
+_NO_ARGS_IS_HELP = getattr(click.exceptions, "NoArgsIsHelpError", ())
 
 
 def _error(message: str) -> None:
@@ -35,7 +37,7 @@ class FpiGroup(click.Group):
         except UserError as err:
             _error(err)
             sys.exit(EXIT_USAGE)
-        except click.exceptions.NoArgsIsHelpError as err:    # bare `fpi-cl`: show the help
+        except _NO_ARGS_IS_HELP as err:    # bare `fpi-cl`: show the help
             err.show()
             sys.exit(err.exit_code)
         except click.UsageError as err:
@@ -175,11 +177,12 @@ def devices():
 
 # --- solve ----------------------------------------------------------------------------
 
-def _emit(text: str, out, what: str) -> None:
+def _emit(text: str, out, what: str = "") -> None:
     from .output import write_atomic
     if out:
         write_atomic(out, text)
-        click.echo(f"wrote {what} to {out}", err=True)
+        if what:
+            click.echo(f"wrote {what} to {out}", err=True)
     else:
         click.echo(text, nl=False)
 
@@ -201,7 +204,7 @@ def solve(ctx, config, device_spec, paths, seed, out, fmt):
     from .device import open_device
     from .geometry import boundary_conditions
     from .output import check_writable, format_csv, format_json, format_table
-    from .solve import solve as run_solve
+    from .solver import solve as run_solve
 
     cfg = load_solve_config(config)
     updates = {k: v for k, v in (("paths", paths), ("seed", seed)) if v is not None}
@@ -219,7 +222,7 @@ def solve(ctx, config, device_spec, paths, seed, out, fmt):
             return format_csv(results, swept)
         return format_table(results, cfg, dev.label if dev is not None else None)
 
-    progress = LazyProgress(n_bc * cfg.paths, f"{n_bc} condition{'s' * (n_bc != 1)}")
+    progress = LazyProgress(n_bc * cfg.paths, f"solving {n_bc} condition{'s' * (n_bc != 1)}")
     dev = None
     try:
         dev = open_device(device_spec)
@@ -228,7 +231,7 @@ def solve(ctx, config, device_spec, paths, seed, out, fmt):
         progress.close()
         finished = err.finished if isinstance(err, Interrupted) else []
         if finished:
-            _emit(render(finished, dev), out, f"{len(finished)} finished results")
+            _emit(render(finished, dev), out)      # the note below says where
             click.echo(f"interrupted: {len(finished)} of {n_bc} conditions finished "
                        f"({'written to ' + str(out) if out else 'shown above'})", err=True)
         else:

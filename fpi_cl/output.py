@@ -227,7 +227,9 @@ def format_table(results, config=None, device: Optional[str] = None) -> str:
         where = f"S = {_num(low.arclength)}" + (
             f", {_num(low.receiver_angle_deg)} deg" if low.receiver_angle_deg is not None else "")
         rate = f", {paths / secs:.3g} paths/s" if secs > 0 else ""
-        notes.append(f"{len(results)} conditions in {secs:.3g} s{rate}; lowest ESS {low.ess:.3g} ({where})")
+        count = f"{len(results)} condition{'s' * (len(results) != 1)}"
+        ess = (f"ESS {low.ess:.3g}" if len(done) == 1 else f"lowest ESS {low.ess:.3g} ({where})")
+        notes.append(f"{count} in {secs:.3g} s{rate}; {ess}")
     lines.append("")
     lines += notes
     return "\n".join(lines) + "\n"

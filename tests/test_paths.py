@@ -4,8 +4,8 @@ import pytest
 
 from conftest import first_bc, make_config
 from fpi_cl.reference import generate_paths
-from fpi_cl.reference.solve import reference_log_contributions
-from fpi_cl.solve import GenerationSolver, Probe
+from fpi_cl.reference.solver import reference_log_contributions
+from fpi_cl.solver import GenerationSolver, Probe
 
 SEGMENTS = [4, 5, 6, 7, 9, 18, 66]
 # Point agreement in units of Δs (SPEC: 1e-4 in float, 1e-9 in double); segment lengths

@@ -5,7 +5,7 @@ import pytest
 from conftest import first_bc, make_config
 from fpi_cl.plan import uniforms_per_path
 from fpi_cl.reference.philox import DrawStream, philox4x32_10
-from fpi_cl.solve import GenerationSolver, Probe
+from fpi_cl.solver import GenerationSolver, Probe
 
 # Random123 tests/kat_vectors, the philox4x32 10-round lines (also in
 # shared/data/philox_kat.txt): counter words, key words, expected output words.

@@ -10,7 +10,7 @@ import pytest
 
 from conftest import first_bc, make_config
 from fpi_cl.analytic.fpi_rt import log_joint_quadrature
-from fpi_cl.solve import GenerationSolver, weight_setup
+from fpi_cl.solver import GenerationSolver, weight_setup
 from fpi_cl.weights import TABLE_TOLERANCE, log_joint_series, phase_norm, series_lambda
 
 # x = |T' - T| in [0, 2]: the straight joint, tiny turns, the narrow width ε, then broad.

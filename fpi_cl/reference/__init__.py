@@ -7,7 +7,7 @@ the oracle; the benchmark uses it as the baseline.
 from .philox import DrawStream, philox4x32_10
 from .paths import generate_paths
 from .weights import path_log_weight
-from .solve import reference_estimate
+from .solver import reference_estimate
 
 __all__ = ["DrawStream", "philox4x32_10", "generate_paths", "path_log_weight",
            "reference_estimate"]

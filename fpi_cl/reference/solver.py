@@ -22,7 +22,7 @@ def joint_log_weight_fn(config, ws):
 
 def reference_log_contributions(config, bc, first: int, count: int, seed: int, ws=None):
     """Per-path log contributions (as the kernel's sample_log_contribution) in float64."""
-    from ..solve import weight_setup
+    from ..solver import weight_setup
     ws = ws or weight_setup(config, bc)
     paths = np.arange(first, first + count, dtype=np.uint64)
     y, beta, log_factor, valid = generate_paths(paths, bc.q, bc.n_free, seed, 0,
@@ -36,7 +36,7 @@ def reference_log_contributions(config, bc, first: int, count: int, seed: int, w
 
 def reference_estimate(config, bc, paths: int, seed: int, batch: int = 1 << 14) -> logsum.Estimate:
     """The numpy estimate of G_M for one condition, reduced like the device's."""
-    from ..solve import CHUNK, weight_setup
+    from ..solver import CHUNK, weight_setup
     ws = weight_setup(config, bc)
     stream = logsum.PairwiseStream()
     batch = max(CHUNK, batch - batch % CHUNK)

@@ -1,0 +1,79 @@
+"""Throughput: paths/s of the generation solver on a device, beside the numpy reference
+in the same run (M in {6, 18, 66, 258} by default, float and double, FPI-RT weights).
+
+Every row runs the dissertation's validation condition (S = 12, receiver 10 away, aligned
+directions, Table 5.1 medium). paths_per_second is wall time of a whole solve (host
+reduction included) after a warm-up solve; kernel_paths_per_second counts kernel time
+only. The reference, being slow, runs fewer paths.
+"""
+from __future__ import annotations
+
+import time
+
+from .config import parse_solve_config
+from .errors import Interrupted
+from .geometry import boundary_conditions
+
+BENCH_SEGMENTS = (6, 18, 66, 258)
+DEVICE_PATHS = {6: 1 << 22, 18: 1 << 21, 66: 1 << 21, 258: 1 << 19}
+REFERENCE_PATHS = {6: 1 << 15, 18: 1 << 14, 66: 1 << 13, 258: 1 << 11}
+
+
+def bench_config(segments: int, precision: str, paths: int, solver: str = "generation"):
+    return parse_solve_config({
+        "solver": solver, "weight": "fpi-rt", "estimator": "measure", "segments": segments,
+        "paths": paths, "seed": 1, "precision": precision, "arclength": 12.0,
+        "medium": {"sigma_a": 0.004, "sigma_b": 0.1, "mu": 1.0, "epsilon": 0.075},
+        "source": {"position": [0, 0, 0], "direction": [1, 0, 0]},
+        "receiver": {"position": [10, 0, 0], "direction": [1, 0, 0]},
+    }, "bench")
+
+
+def _scaled(table: dict, segments: int) -> int:
+    if segments in table:
+        return table[segments]
+    nearest = min(table, key=lambda m: abs(m - segments))
+    return max(1 << 10, int(table[nearest] * nearest / segments))
+
+
+def run(device=None, segments=BENCH_SEGMENTS, paths=None, precisions=("float", "double"),
+        echo=print, reference_paths=None) -> list[dict]:
+    """One row per (M, precision): device and reference paths/s and their ratio."""
+    from .device import Device, open_device
+    from .reference import reference_estimate
+    from .solver import GenerationSolver
+
+    dev = device if isinstance(device, Device) else open_device(device)
+    echo(f"device: {dev.label}")
+    rows: list[dict] = []
+    try:
+        for m in segments:
+            for precision in precisions:
+                if precision == "double" and not dev.has_double:
+                    continue
+                n = paths or _scaled(DEVICE_PATHS, m)
+                cfg = bench_config(m, precision, n)
+                bc = boundary_conditions(cfg)[0]
+                solver = GenerationSolver(cfg, dev)
+                # The first run builds the program and lets the OpenCL driver compile its
+                # launch specialisations (PoCL does so on first use); the second is timed.
+                solver.run(bc, n, cfg.seed)
+                result = solver.run(bc, n, cfg.seed)
+                n_ref = reference_paths or min(n, _scaled(REFERENCE_PATHS, m))
+                t0 = time.perf_counter()
+                reference_estimate(cfg, bc, n_ref, cfg.seed)
+                ref_rate = n_ref / (time.perf_counter() - t0)
+                row = {
+                    "segments": m, "precision": precision, "weight": "fpi-rt",
+                    "paths": n, "paths_per_second": result.paths_per_second,
+                    "kernel_paths_per_second": n / solver.last_kernel_seconds,
+                    "reference_paths": n_ref, "reference_paths_per_second": ref_rate,
+                    "ratio": result.paths_per_second / ref_rate,
+                    "lanes": solver.lanes, "work_group_size": solver.group,
+                }
+                rows.append(row)
+                echo(f"M = {m:4d} {precision:6s} {row['paths_per_second']:10.4g} paths/s   "
+                     f"reference {ref_rate:9.4g} paths/s   ratio {row['ratio']:7.1f}")
+    except KeyboardInterrupt:
+        raise Interrupted(rows) from None
+    return rows
