@@ -155,12 +155,25 @@ def _format_error(err: ValidationError) -> str:
     for prefix in ("Value error, ", "Assertion failed, "):
         if msg.startswith(prefix):
             msg = msg[len(prefix):]
-    if e["type"] == "extra_forbidden":
+    kind, got = e["type"], e.get("input")
+    if kind == "extra_forbidden":
         msg = "unknown key"
-    elif e["type"] == "missing":
+    elif kind == "missing":
         msg = "required"
-    elif e["type"] == "literal_error":
-        msg = f"{msg} (got {e.get('input')!r})"
+    elif kind == "literal_error":
+        msg = f"{msg} (got {got!r})"
+    elif kind in ("greater_than_equal", "greater_than", "less_than", "less_than_equal"):
+        op = {"greater_than_equal": ">=", "greater_than": ">", "less_than": "<",
+              "less_than_equal": "<="}[kind]
+        limit = next(iter(e.get("ctx", {}).values()), "?")
+        msg = f"must be {op} {limit} (got {got!r})"
+        if loc == "segments":
+            msg += ": M < 4 leaves no path space"
+    elif kind in ("model_type", "dict_type", "model_attributes_type"):
+        msg = f"must be a mapping of keys (got {got!r})"
+    elif kind.endswith("_type") or kind.endswith("_parsing"):
+        msg = f"{msg.replace('Input should be', 'must be')} (got {got!r})"
+    msg = msg.replace("Input should be", "must be")
     if not loc:
         return msg
     if msg.startswith(loc.split(".")[-1] + ":") or msg.startswith(loc + ":"):
