@@ -106,7 +106,7 @@ def _integer(v):
 
 
 class SolveConfig(Strict):
-    solver: Literal["generation", "angle-integration", "perturbation"] = "generation"
+    solver: Literal["generation", "angle-integration", "perturbation", "frenet-root-solve"] = "generation"
     weight: Literal["fpi-rt", "fpi-sw", "unit"] = "fpi-rt"
     estimator: Literal["measure", "uniform"] = "measure"
     midpoint: Literal["bridge", "uniform", "dissertation"] = "bridge"
@@ -142,9 +142,6 @@ class SolveConfig(Strict):
                              "(its density is not known, so it cannot be used with measure)")
         if self.weight == "fpi-sw" and self.medium.sigma_b <= 0.0:
             raise ValueError("medium.sigma_b: must be > 0 for weight: fpi-sw (α = 1/(σ_b μ Δs))")
-        if self.solver != "generation":
-            raise ValueError(f"solver: '{self.solver}' is not available in this version "
-                             "(use generation)")
         return self
 
 

@@ -7,6 +7,7 @@ PairwiseStream build one canonical tree: the numbers depend on the config and se
 """
 from __future__ import annotations
 
+import importlib
 import math
 import time
 from dataclasses import dataclass, field
@@ -220,6 +221,25 @@ class GenerationSolver:
                       paths / seconds if seconds > 0 else None)
 
 
+# Solvers other than generation live in modules of their own; each class takes
+# (config, device) and has run(bc, paths, seed, progress) -> Result.
+OTHER_SOLVERS = {
+    "angle-integration": ("angles", "AngleIntegrationSolver"),
+    "perturbation": ("perturb", "PerturbationSolver"),
+    "frenet-root-solve": ("frenet", "FrenetRootSolver"),
+}
+
+
+def solver_class(name: str):
+    if name == "generation":
+        return GenerationSolver
+    module, cls = OTHER_SOLVERS[name]
+    try:
+        return getattr(importlib.import_module(f".{module}", __package__), cls)
+    except (ImportError, AttributeError):
+        raise UserError(f"solver: '{name}' is not available in this version (use generation)") from None
+
+
 def _pow2_at_least(n: int) -> int:
     return 1 << max(0, (n - 1).bit_length())
 
@@ -249,7 +269,7 @@ def solve(config, device=None, paths: Optional[int] = None, seed: Optional[int] 
     dev = device if isinstance(device, Device) else open_device(device)
     results: list[Result] = []
     try:
-        solver = GenerationSolver(cfg, dev)
+        solver = solver_class(cfg.solver)(cfg, dev)
         for bc in boundary_conditions(cfg):
             results.append(solver.run(bc, cfg.paths, cfg.seed, progress))
     except KeyboardInterrupt:

@@ -10,6 +10,7 @@
 #include "frame.clh"
 #include "lens.clh"
 #include "weights.clh"
+#include "sink.clh"
 #include "paths.clh"
 #include "reduce.clh"
 
