@@ -289,5 +289,93 @@ def bench(ctx, device_spec, segments, paths, precision, fmt):
     click.echo(format_rows_json(rows) if fmt == "json" else format_rows_table(rows), nl=False)
 
 
+# --- validate -------------------------------------------------------------------------
+
+def _count_list(ctx, param, value):
+    if value is None:
+        return None
+    counts = []
+    for part in value.split(","):
+        if part.strip():
+            counts.append(Count(1).convert(part.strip(), param, ctx))
+    if not counts:
+        raise click.BadParameter(f"must be comma-separated path counts, e.g. 1e6,1e7 (got {value!r})")
+    return counts
+
+
+@main.command()
+@click.argument("configs", nargs=-1, required=True, metavar="CONFIG...")
+@click.option("--out", "out_dir", type=click.Path(file_okay=False), default="out/validation",
+              show_default=True, metavar="DIR",
+              help="Folder for validation.md, validation.json, csv/ and the figures.")
+@click.option("--device", "device_spec", metavar="D",
+              help="Index from `fpi-cl devices` or a name substring.")
+@click.option("--paths", type=Count(1), help="Samples per cell and Monte Carlo method (overrides the configs).")
+@click.option("--seed", type=Count(0, 2 ** 64 - 1), help="Random seed (overrides the configs).")
+@click.option("--convergence-paths", callback=_count_list, metavar="N,N,...",
+              help="Path counts of the convergence study (overrides the configs), e.g. 1e5,1e6,1e7.")
+@click.option("--full", is_flag=True, help="Add the convergence study's `full` counts (1e9 for m66.yaml).")
+@click.pass_context
+def validate(ctx, configs, out_dir, device_spec, paths, seed, convergence_paths, full):
+    """Run validation studies (configs/validation/*.yaml) and write a report comparing
+    quadrature, angle integration and path generation, with CSV tables and plots."""
+    from . import __version__
+    from .device import open_device
+    from .validate import run_study, total_paths
+    from .validation_config import load_validation_config, with_overrides
+    from .validation_output import prepare_dir, write_outputs
+
+    cfgs = []
+    for path in configs:
+        cfg = load_validation_config(path)
+        # --convergence-paths applies to the configs that have a convergence study.
+        conv = convergence_paths if cfg.convergence is not None or len(configs) == 1 else None
+        cfgs.append((str(path), with_overrides(cfg, str(path), paths, seed, conv)))
+    if convergence_paths and not any(c.convergence for _, c in cfgs):
+        raise UserError("--convergence-paths: no config has a convergence study")
+    names = [c.name for _, c in cfgs]
+    if len(set(names)) != len(names):
+        raise UserError(f"validate: two configs share the name {sorted({n for n in names if names.count(n) > 1})[0]!r}")
+    prepare_dir(out_dir)
+    import_plots_check()
+    flags = [f"--out {out_dir}"]
+    flags += [f"--paths {paths}"] if paths else []
+    flags += [f"--seed {seed}"] if seed is not None else []
+    flags += [f"--convergence-paths {','.join(str(n) for n in convergence_paths)}"] if convergence_paths else []
+    flags += ["--full"] if full else []
+    command = " ".join(["fpi-cl validate", *configs, *flags])
+    total = sum(total_paths(c, full) for _, c in cfgs)
+    progress = LazyProgress(total, f"validating {len(cfgs)} config{'s' * (len(cfgs) != 1)}")
+    echo = lambda msg: (progress.close(), click.echo(msg, err=True))   # noqa: E731
+    studies = []
+    try:
+        dev = open_device(device_spec)
+        for source, cfg in cfgs:
+            study = run_study(cfg, source, dev, full, progress, echo)
+            studies.append(study)
+            if study.interrupted:
+                break
+    finally:
+        progress.close()
+    write_outputs(studies, out_dir, command, __version__, echo=lambda m: click.echo(m, err=True))
+    from .validation_report import summary_text
+    for study in studies:
+        for line in summary_text(study):
+            click.echo(line)
+    if studies and studies[-1].interrupted:
+        click.echo("interrupted: the report shows the runs that finished", err=True)
+        ctx.exit(EXIT_INTERRUPTED)
+
+
+def import_plots_check():
+    """Fail before the runs, not after them, when matplotlib is missing."""
+    try:
+        import matplotlib  # noqa: F401
+    except ImportError:
+        raise UserError("validate: plots need matplotlib (pip install matplotlib, or make setup)") from None
+
+
+
+
 if __name__ == "__main__":
     main()

@@ -1,0 +1,68 @@
+"""Mirror of kernels/angles.cl: the angle-integration solver in numpy (the oracle of the
+device tests; same Philox draws, same circle, same reduction)."""
+from __future__ import annotations
+
+import math
+
+import numpy as np
+
+from .. import logsum
+from .paths import circle_steps
+from .philox import DrawStream
+from .solver import joint_log_weight_fn
+from .weights import path_log_weight
+
+
+def sphere_dir(u0, u1):
+    ct = 1.0 - 2.0 * u0
+    st = np.sqrt(np.maximum(1.0 - ct * ct, 0.0))
+    phi = 2.0 * np.pi * u1
+    return np.stack([st * np.cos(phi), st * np.sin(phi), ct], axis=-1)
+
+
+def angle_samples(paths, q, n_free: int, seed: int, stream: int = 0, precision: str = "float"):
+    """(steps (P, N, 3), log circle factor (P,), closes (P,)) for the given sample indices."""
+    paths = np.asarray(paths, dtype=np.uint64)
+    ds = DrawStream(paths, seed, stream, precision)
+    count = paths.shape[0]
+    beta = np.zeros((count, n_free, 3))
+    rest = np.broadcast_to(np.asarray(q, dtype=np.float64), (count, 3)).copy()
+    for i in range(n_free - 2):
+        u0, u1 = ds.next(), ds.next()
+        beta[:, i] = sphere_dir(u0, u1)
+        rest -= beta[:, i]
+    d = np.linalg.norm(rest, axis=1)
+    log_circle, beta[:, -2], beta[:, -1] = circle_steps(rest, d, 2.0 - d, ds.next(), precision)
+    return beta, log_circle, d <= 2.0
+
+
+def reference_angle_log_contributions(config, bc, first: int, count: int, seed: int, ws=None):
+    """Per-sample log contributions, as the kernel's angle_log_contribution, in float64."""
+    from ..solver import weight_setup
+    ws = ws or weight_setup(config, bc)
+    n_free = bc.n_free
+    beta, log_circle, closes = angle_samples(np.arange(first, first + count, dtype=np.uint64),
+                                             bc.q, n_free, seed, 0, config.precision)
+    lw = path_log_weight(beta, bc.source_direction, bc.receiver_direction,
+                         joint_log_weight_fn(config, ws))
+    if config.estimator == "measure":
+        lw = lw + (n_free - 2) * math.log(4.0 * math.pi) + log_circle
+    return np.where(closes, lw, -np.inf)
+
+
+def reference_angle_estimate(config, bc, paths: int, seed: int, batch: int = 1 << 14) -> logsum.Estimate:
+    """The numpy estimate of G_M for one condition, reduced like the device's."""
+    from ..solver import CHUNK, weight_setup
+    ws = weight_setup(config, bc)
+    stream = logsum.PairwiseStream()
+    batch = max(CHUNK, batch - batch % CHUNK)
+    done = 0
+    while done < paths:
+        count = min(batch, paths - done)
+        lw = reference_angle_log_contributions(config, bc, done, count, seed, ws)
+        recs = logsum.records_from_log_weights(lw, CHUNK)
+        size = 1 << max(0, (recs.shape[0] - 1).bit_length())
+        padded = np.concatenate([recs, logsum.empty(size - recs.shape[0])])
+        stream.push(logsum.tree_reduce(padded), int(np.log2(size)))
+        done += count
+    return logsum.estimate(stream.total(), ws.log_scale, per_valid=config.estimator == "uniform")
