@@ -105,6 +105,19 @@ def _integer(v):
     return v
 
 
+class Chain(Strict):
+    """Markov-chain settings of `solver: perturbation` (SPEC §5): each chain records
+    `length` states, one every `thinning` crankshaft moves after `burn_in` moves, and
+    re-projects its path onto the constraints every `reproject_every` moves (0: never)."""
+    length: int = Field(10_000, ge=1)
+    burn_in: int = Field(1_000, ge=0)
+    thinning: int = Field(1, ge=1)
+    reproject_every: int = Field(100, ge=0)
+
+    _ints = field_validator("length", "burn_in", "thinning", "reproject_every",
+                            mode="before")(lambda cls, v: _integer(v))
+
+
 class SolveConfig(Strict):
     solver: Literal["generation", "angle-integration", "perturbation", "frenet-root-solve"] = "generation"
     weight: Literal["fpi-rt", "fpi-sw", "unit"] = "fpi-rt"
@@ -119,6 +132,7 @@ class SolveConfig(Strict):
     receiver: Endpoint = Endpoint(position=(10, 0, 0), direction=(1, 0, 0))
     arclength: Optional[float] = Field(None, gt=0.0, allow_inf_nan=False)
     sweep: Optional[Sweep] = None
+    chain: Optional[Chain] = None     # solver: perturbation only; defaults when absent
     # Tuning that never changes the numbers (results are independent of both).
     batch_paths: Optional[int] = Field(None, ge=1)
     work_group_size: Optional[int] = Field(None, ge=1)
