@@ -8,7 +8,7 @@ APT_PACKAGES := pocl-opencl-icd ocl-icd-libopencl1 python3-openvdb python3-openi
                 python3-numpy python3-venv python3-scipy
 STAMP := $(VENV)/bin/fpi-cl
 
-.PHONY: setup test demo bench clean-venv
+.PHONY: setup test demo renders bench clean-venv
 
 setup: $(STAMP)
 
@@ -30,8 +30,14 @@ $(STAMP): setup.cfg pyproject.toml constraints.txt
 test: setup
 	$(PY) -m pytest -q
 
+# The default render: a beam through a volume sphere (seconds on a 2-core CPU).
 demo: setup
-	$(VENV)/bin/fpi-cl solve configs/solve/demo_sweep.yaml
+	$(VENV)/bin/fpi-cl render configs/render/demo.yaml --out renders
+	@echo "demo images: renders/demo.png (log value), renders/demo.exr (linear value), renders/demo_error.exr, renders/demo.json"
+
+# Every scene of configs/render/ (about 10 minutes on a 2-core CPU); pictures in renders/.
+renders: setup
+	$(VENV)/bin/fpi-cl render configs/render/*.yaml --out renders
 
 bench: setup
 	$(VENV)/bin/fpi-cl bench

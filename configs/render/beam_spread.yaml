@@ -1,0 +1,21 @@
+# Beam spread in a homogeneous medium (dissertation §6.2, figures 6.1-6.2): a beam from
+# the origin along +z, an image plane 10 units away facing it, 20 x 20 units so that the
+# falloff with angle (up to 45 degrees) shows. The image is symmetric about the axis.
+# 18-segment paths: the dissertation's 66 (segments: 66) works too, at ~3x the time per
+# path and with noisier pixels (the effective sample size per pixel falls with M).
+segments: 18
+paths_per_pixel: 20000
+seed: 1
+precision: float
+emitter:  {position: [0, 0, 0], direction: [0, 0, 1]}
+receiver:
+  center: [0, 0, 10]
+  normal: [0, 0, 1]        # light arrives along +normal
+  up: [0, 1, 0]
+  width: 20.0
+  height: 20.0
+  pixels: [33, 33]         # [columns, rows]; row 0 is the +up edge
+  integrate: irradiance
+arclength: {max_factor: 4.0, sampling: log}
+medium: {sigma_a: 0.04, sigma_b: 0.1, mu: 1.0, epsilon: 0.075}
+output: {name: beam_spread}
