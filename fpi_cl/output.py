@@ -9,7 +9,7 @@ import math
 import os
 import tempfile
 from pathlib import Path
-from typing import Iterable, Optional
+from typing import Callable, Iterable, Optional
 
 from .errors import UserError
 
@@ -277,19 +277,28 @@ def check_writable(path) -> Path:
 
 
 def write_atomic(path, text: str) -> None:
-    """Write to a temporary file beside `path`, then rename over it: readers never see a
-    half-written file, and an error or Ctrl-C leaves any old file as it was."""
-    path = Path(path)
-    parent = path.parent if str(path.parent) else Path(".")
-    try:
-        fd, tmp = tempfile.mkstemp(dir=parent, prefix=f".{path.name}.", suffix=".tmp")
-    except OSError as err:
-        raise UserError(f"{path}: cannot write ({err.strerror or err.__class__.__name__})") from None
-    try:
-        with os.fdopen(fd, "w", encoding="utf-8", newline="") as f:
+    """Write text to a temporary file beside `path`, then rename over it: readers never
+    see a half-written file, and an error or Ctrl-C leaves any old file as it was."""
+    def write_text(tmp: str) -> None:
+        with open(tmp, "w", encoding="utf-8", newline="") as f:
             f.write(text)
             f.flush()
             os.fsync(f.fileno())
+    write_atomic_with(path, write_text)
+
+
+def write_atomic_with(path, write: Callable[[str], None], suffix: str = ".tmp") -> None:
+    """`write(tmp)` writes the file at a temporary name beside `path`, which is then
+    renamed over it (the mode an ordinary open() would give); any error removes it."""
+    path = Path(path)
+    parent = path.parent if str(path.parent) else Path(".")
+    try:
+        fd, tmp = tempfile.mkstemp(dir=parent, prefix=f".{path.name}.", suffix=suffix)
+    except OSError as err:
+        raise UserError(f"{path}: cannot write ({err.strerror or err.__class__.__name__})") from None
+    os.close(fd)
+    try:
+        write(tmp)
         # mkstemp makes the file 0600; give it the mode an ordinary open() would have.
         try:
             mode = path.stat().st_mode & 0o7777

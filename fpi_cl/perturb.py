@@ -34,7 +34,7 @@ from .analytic.random_flight import log_normaliser
 from .config import Chain, SolveConfig
 from .errors import UserError
 from .geometry import BoundaryCondition
-from .solver import LAUNCH_SECONDS, Result, WeightSetup, infeasible_result, kernel_defines, weight_setup
+from .solver import LAUNCH_SECONDS, KernelHost, Result, WeightSetup, infeasible_result, kernel_defines, weight_setup
 
 MAX_MOVES = (1 << 31) - 1          # a chain's draw blocks must fit the 32-bit counter word
 MAX_SEGMENTS = 4096                # the block index is exact in float up to here
@@ -250,17 +250,13 @@ def reduce_chains(records: np.ndarray, seed_ok: np.ndarray, states_per_chain: in
                          log_normaliser_value / math.log(10), int(np.size(seed_ok) - n_chains))
 
 
-class PerturbationSolver:
+class PerturbationSolver(KernelHost):
     """Runs crankshaft chains for one config on one device. `lanes` overrides the
     device's lane count (tests: the one-lane build is the GPUs')."""
 
     def __init__(self, config: SolveConfig, device, lanes: Optional[int] = None):
-        import pyopencl as cl
-        self.cl = cl
-        self.config = config
-        self.device = device
-        if config.precision == "double" and not device.has_double:
-            raise UserError(f"precision: 'double' is not supported by {device.label}")
+        super().__init__(config, device)
+        cl = self.cl
         if config.segments > MAX_SEGMENTS:
             raise UserError(f"segments: at most {MAX_SEGMENTS} for solver: perturbation "
                             f"(got {config.segments})")
@@ -269,39 +265,15 @@ class PerturbationSolver:
         # One fixed work-group size, so PoCL compiles one launch specialisation: one chain
         # group per work-item on CPUs (the cores share out the groups), 64 on GPUs.
         self.local_size = 64 if device.device.type & cl.device_type.GPU else 1
-        self.real = np.float64 if config.precision == "double" else np.float32
-        self.real4 = cl.cltypes.double4 if config.precision == "double" else cl.cltypes.float4
-        self._kernels = {}
         self.kernel_ns = 0
         self.launch_moves = None          # fixed moves per launch (tests); None adapts
         self.max_chains_per_set = None    # chains on the device at once; None from memory
-        self.last_kernel_seconds = 0.0
 
     # --- kernels and arguments --------------------------------------------------------
 
     def program(self, ws: WeightSetup):
         defines = {**kernel_defines(self.config, self.lanes), **ws.defines}
         return self.device.build("perturb.cl", defines)
-
-    def kernel(self, ws: WeightSetup, name: str):
-        key = (name, ws.chebyshev)
-        k = self._kernels.get(key)
-        if k is None:
-            k = self._kernels[key] = self.cl.Kernel(self.program(ws), name)
-        return k
-
-    def vec(self, v, w: float = 0.0):
-        out = np.zeros(1, self.real4)
-        out[0]["x"], out[0]["y"], out[0]["z"] = v
-        out[0]["w"] = w
-        return out[0]
-
-    def weight_args(self, ws: WeightSetup):
-        cl = self.cl
-        table = cl.Buffer(self.device.context, cl.mem_flags.READ_ONLY | cl.mem_flags.COPY_HOST_PTR,
-                          hostbuf=np.ascontiguousarray(ws.table, dtype=np.float32))
-        r = self.real
-        return [table, r(ws.t_scale), np.int32(ws.t_last), r(ws.c0), r(ws.inv_2eps2), r(ws.sw_alpha)]
 
     def chain_set(self, bc: BoundaryCondition, first_chain: int, count: int, seed: int,
                   ws: Optional[WeightSetup] = None) -> ChainSet:

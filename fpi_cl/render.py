@@ -26,6 +26,7 @@ from .errors import Interrupted, UserError
 from .media import Media
 from .media_weights import LAMBDA_CEILING, TABLE_TOLERANCE, build_media_weight_table
 from .plan import build_defines
+from .solver import pack_real4
 from .scene import ImagePlane, RenderConfig, arclength_bound, load_render_config, parse_render_config
 from .weights import log_joint_series, phase_norm
 
@@ -271,10 +272,7 @@ class Renderer:
         return bufs
 
     def _vec(self, v, w: float = 0.0):
-        out = np.zeros(1, self.real4)
-        out[0]["x"], out[0]["y"], out[0]["z"] = v
-        out[0]["w"] = w
-        return out[0]
+        return pack_real4(self.real4, v, w)
 
     def media_args(self):
         r, b, bg = self.real, self._buffers, self.config.medium

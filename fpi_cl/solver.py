@@ -118,8 +118,18 @@ def infeasible_result(bc: BoundaryCondition) -> Result:
     return Result(bc.arclength, bc.receiver_angle_deg, "0", None, None, 0.0, 0, 0.0, False, 0.0)
 
 
-class GenerationSolver:
-    """Runs the `generate` kernel for one config on one device."""
+def pack_real4(dtype, v, w: float = 0.0):
+    """A host value for a real4 kernel argument: (x, y, z) of v and w."""
+    out = np.zeros(1, dtype)
+    out[0]["x"], out[0]["y"], out[0]["z"] = v
+    out[0]["w"] = w
+    return out[0]
+
+
+class KernelHost:
+    """What every solver that runs kernels for one config on one device shares: the
+    precision's host types, built kernels cached per (name, weight fit), and the packing
+    of vectors and FPI weight parameters into kernel arguments."""
 
     def __init__(self, config: SolveConfig, device):
         import pyopencl as cl
@@ -128,30 +138,23 @@ class GenerationSolver:
         self.device = device
         if config.precision == "double" and not device.has_double:
             raise UserError(f"precision: 'double' is not supported by {device.label}")
-        self.lanes = device.lanes(config.precision)
-        self.group = None
-        self._kernels = {}
         self.real = np.float64 if config.precision == "double" else np.float32
         self.real4 = cl.cltypes.double4 if config.precision == "double" else cl.cltypes.float4
+        self._kernels = {}
         self.last_kernel_seconds = 0.0
 
     def program(self, ws: WeightSetup):
-        return self.device.build("generate.cl", {**kernel_defines(self.config, self.lanes), **ws.defines})
+        raise NotImplementedError
 
-    def kernel(self, ws: WeightSetup, name: str = "generate"):
+    def kernel(self, ws: WeightSetup, name: str):
         key = (name, ws.chebyshev)
         k = self._kernels.get(key)
         if k is None:
             k = self._kernels[key] = self.cl.Kernel(self.program(ws), name)
-        if name == "generate" and self.group is None:
-            self.group = self.device.work_group_size(k, self.config.work_group_size)
         return k
 
-    def _vec(self, v, w: float = 0.0):
-        out = np.zeros(1, self.real4)
-        out[0]["x"], out[0]["y"], out[0]["z"] = v
-        out[0]["w"] = w
-        return out[0]
+    def vec(self, v, w: float = 0.0):
+        return pack_real4(self.real4, v, w)
 
     def weight_args(self, ws: WeightSetup):
         cl = self.cl
@@ -160,10 +163,28 @@ class GenerationSolver:
         r = self.real
         return [table, r(ws.t_scale), np.int32(ws.t_last), r(ws.c0), r(ws.inv_2eps2), r(ws.sw_alpha)]
 
+
+class GenerationSolver(KernelHost):
+    """Runs the `generate` kernel for one config on one device."""
+
+    def __init__(self, config: SolveConfig, device):
+        super().__init__(config, device)
+        self.lanes = device.lanes(config.precision)
+        self.group = None
+
+    def program(self, ws: WeightSetup):
+        return self.device.build("generate.cl", {**kernel_defines(self.config, self.lanes), **ws.defines})
+
+    def kernel(self, ws: WeightSetup, name: str = "generate"):
+        k = super().kernel(ws, name)
+        if name == "generate" and self.group is None:
+            self.group = self.device.work_group_size(k, self.config.work_group_size)
+        return k
+
     def bc_args(self, bc: BoundaryCondition, seed: int, stream: int = 0):
         return [np.uint32(seed & 0xFFFFFFFF), np.uint32(seed >> 32), np.uint32(stream),
-                self._vec(bc.q, bc.slack), self._vec(bc.source_direction),
-                self._vec(bc.receiver_direction)]
+                self.vec(bc.q, bc.slack), self.vec(bc.source_direction),
+                self.vec(bc.receiver_direction)]
 
     def run(self, bc: BoundaryCondition, paths: int, seed: int,
             progress: Optional[Callable[[int], None]] = None) -> Result:

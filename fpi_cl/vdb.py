@@ -10,9 +10,7 @@ object by ~1.5 voxels), this keeps the mesh's volume and outline.
 """
 from __future__ import annotations
 
-import os
 import struct
-import tempfile
 from pathlib import Path
 
 import numpy as np
@@ -256,27 +254,12 @@ def cloud_grid(resolution: int = 48, seed: int = 1, density: float = 1.0, name: 
 def write_grid(path, grid) -> None:
     """Write one grid to a .vdb file atomically (temporary name, then rename)."""
     import pyopenvdb as vdb
+    from .output import write_atomic_with
     path = Path(path)
     parent = path.parent if str(path.parent) else Path(".")
     if not parent.is_dir():
         raise UserError(f"{path}: directory {parent} does not exist")
-    try:
-        fd, tmp = tempfile.mkstemp(dir=parent, prefix=f".{path.name}.", suffix=".vdb")
-    except OSError as err:
-        raise UserError(f"{path}: cannot write ({err.strerror or err.__class__.__name__})") from None
-    os.close(fd)
-    try:
-        vdb.write(tmp, grids=[grid])
-        os.chmod(tmp, 0o644)
-        os.replace(tmp, path)
-    except BaseException as err:
-        try:
-            os.unlink(tmp)
-        except FileNotFoundError:
-            pass
-        if isinstance(err, OSError):
-            raise UserError(f"{path}: cannot write ({err})") from None
-        raise
+    write_atomic_with(path, lambda tmp: vdb.write(tmp, grids=[grid]), suffix=".vdb")
 
 
 def default_voxel_size(points: np.ndarray) -> float:

@@ -9,7 +9,7 @@ import numpy as np
 from .. import logsum
 from .paths import circle_steps
 from .philox import DrawStream
-from .solver import joint_log_weight_fn
+from .solver import joint_log_weight_fn, reference_estimate
 from .weights import path_log_weight
 
 
@@ -52,17 +52,4 @@ def reference_angle_log_contributions(config, bc, first: int, count: int, seed: 
 
 def reference_angle_estimate(config, bc, paths: int, seed: int, batch: int = 1 << 14) -> logsum.Estimate:
     """The numpy estimate of G_M for one condition, reduced like the device's."""
-    from ..solver import CHUNK, weight_setup
-    ws = weight_setup(config, bc)
-    stream = logsum.PairwiseStream()
-    batch = max(CHUNK, batch - batch % CHUNK)
-    done = 0
-    while done < paths:
-        count = min(batch, paths - done)
-        lw = reference_angle_log_contributions(config, bc, done, count, seed, ws)
-        recs = logsum.records_from_log_weights(lw, CHUNK)
-        size = 1 << max(0, (recs.shape[0] - 1).bit_length())
-        padded = np.concatenate([recs, logsum.empty(size - recs.shape[0])])
-        stream.push(logsum.tree_reduce(padded), int(np.log2(size)))
-        done += count
-    return logsum.estimate(stream.total(), ws.log_scale, per_valid=config.estimator == "uniform")
+    return reference_estimate(config, bc, paths, seed, batch, reference_angle_log_contributions)

@@ -34,16 +34,21 @@ def reference_log_contributions(config, bc, first: int, count: int, seed: int, w
     return np.where(valid, lw, -np.inf)
 
 
-def reference_estimate(config, bc, paths: int, seed: int, batch: int = 1 << 14) -> logsum.Estimate:
-    """The numpy estimate of G_M for one condition, reduced like the device's."""
+def reference_estimate(config, bc, paths: int, seed: int, batch: int = 1 << 14,
+                       contributions=None) -> logsum.Estimate:
+    """The numpy estimate of G_M for one condition, reduced like the device's: paths in
+    batches of whole work-items, each batch a canonical tree pushed onto the stream.
+    `contributions(config, bc, first, count, seed, ws)` gives the per-path log
+    contributions (default: path generation)."""
     from ..solver import CHUNK, weight_setup
+    contributions = contributions or reference_log_contributions
     ws = weight_setup(config, bc)
     stream = logsum.PairwiseStream()
     batch = max(CHUNK, batch - batch % CHUNK)
     done = 0
     while done < paths:
         count = min(batch, paths - done)
-        lw = reference_log_contributions(config, bc, done, count, seed, ws)
+        lw = contributions(config, bc, done, count, seed, ws)
         recs = logsum.records_from_log_weights(lw, CHUNK)
         size = 1 << max(0, (recs.shape[0] - 1).bit_length())
         padded = np.concatenate([recs, logsum.empty(size - recs.shape[0])])
