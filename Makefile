@@ -35,7 +35,7 @@ demo: setup
 	$(VENV)/bin/fpi-cl render configs/render/demo.yaml --out renders
 	@echo "demo images: renders/demo.png (log value), renders/demo.exr (linear value), renders/demo_error.exr, renders/demo.json"
 
-# Every scene of configs/render/ (about 10 minutes on a 2-core CPU); pictures in renders/.
+# Every scene of configs/render/ (about 3 minutes on a 2-core CPU); pictures in renders/.
 renders: setup
 	$(VENV)/bin/fpi-cl render configs/render/*.yaml --out renders
 

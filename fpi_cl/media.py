@@ -1,9 +1,12 @@
 """The heterogeneous medium of a render (SPEC §6): background, spheres, OpenVDB grids.
 
-σ_a(x), σ_b(x) = background + Σ_objects ρ(x) · (σ_a, σ_b) of the object, with ρ = 1 inside
-a sphere and the grid's density (trilinear) for a VDB volume: coefficients of mixed
-scatterers add, so overlapping objects sum and a VDB sphere of density 1 is the analytic
-sphere. μ and ε (the phase function) are the background's everywhere.
+Each object contributes ρ(x) · (σ_a, σ_b) of the object, with ρ = 1 inside a sphere and
+the grid's density (trilinear) for a VDB volume; the background fills the rest. With
+`media_mixing: replace` (default) σ(x) = (1 − min(1, Σρ)) · background + Σ ρ · object, so
+an object's coefficients are the medium inside it, as in the dissertation's scenes, and a
+fog density below 1 blends with the background; with `add`, σ(x) = background + Σ ρ ·
+object (mixed scatterers). Either way a VDB sphere of density 1 is the analytic sphere.
+μ and ε (the phase function) are the background's everywhere.
 
 A VDB object is a named float grid read with pyopenvdb: its active bounding box is copied
 to a dense array, padded with one voxel of zeros (so trilinear lookups fade to 0 at the
@@ -127,6 +130,7 @@ class Media:
 
     def __init__(self, config: RenderConfig, base_dir: Path = Path(".")):
         self.background = config.medium
+        self.replace = config.media_mixing == "replace"
         self.spheres: list[SphereObject] = []
         self.grids: list[DenseGrid] = []
         for i, obj in enumerate(config.objects):
@@ -143,17 +147,21 @@ class Media:
     def sigma_at(self, points):
         """(σ_a, σ_b) at world points (..., 3): the numpy mirror of media_at."""
         p = np.asarray(points, float)
-        sa = np.full(p.shape[:-1], self.background.sigma_a)
-        sb = np.full(p.shape[:-1], self.background.sigma_b)
+        sa = np.zeros(p.shape[:-1])
+        sb = np.zeros(p.shape[:-1])
+        occupancy = np.zeros(p.shape[:-1])
         for s in self.spheres:
             inside = np.sum((p - np.array(s.center)) ** 2, axis=-1) <= s.radius ** 2
             sa = sa + inside * s.sigma_a
             sb = sb + inside * s.sigma_b
+            occupancy = occupancy + inside
         for g in self.grids:
             rho = g.density_at(p)
             sa = sa + rho * g.sigma_a
             sb = sb + rho * g.sigma_b
-        return sa, sb
+            occupancy = occupancy + rho
+        free = np.maximum(1.0 - occupancy, 0.0) if self.replace else 1.0
+        return sa + free * self.background.sigma_a, sb + free * self.background.sigma_b
 
     def kernel_arrays(self, real) -> dict:
         """Arrays for MEDIA_ARGS (kernels/media.clh); real is the kernels' float type."""
@@ -173,4 +181,5 @@ class Media:
             raise UserError("objects: the VDB grids hold more than 2^31 voxels together")
         data = np.concatenate(chunks).astype(np.float32) if chunks else np.zeros(1, np.float32)
         return dict(spheres=spheres, grids=grids, dims=dims, data=data,
-                    defines=dict(FPI_N_SPHERES=len(self.spheres), FPI_N_GRIDS=len(self.grids)))
+                    defines=dict(FPI_N_SPHERES=len(self.spheres), FPI_N_GRIDS=len(self.grids),
+                                 FPI_MEDIA_REPLACE=int(self.replace)))

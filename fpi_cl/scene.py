@@ -131,6 +131,9 @@ class RenderConfig(Strict):
     arclength: Arclength = Arclength()
     medium: Medium = Medium()
     objects: list[SceneObject] = []
+    # How objects meet the background: `replace` (an object's σ is the medium inside it,
+    # densities below 1 blend with the background) or `add` (mixed scatterers sum).
+    media_mixing: Literal["replace", "add"] = "replace"
     output: Output = Output()
     # Tuning that never changes the numbers.
     batch_paths: Optional[int] = Field(None, ge=1)

@@ -205,15 +205,18 @@ def write_vdb(path, values, voxel, origin_index=(0, 0, 0), name="density"):
     return path
 
 
-def test_media_lookup_matches_mirror_and_placement(device, tmp_path):
+@pytest.mark.parametrize("mixing", ["replace", "add"])
+def test_media_lookup_matches_mirror_and_placement(device, tmp_path, mixing):
     """σ at random points from the kernel equals Media.sigma_at; a single voxel lands
-    where the grid transform and the config transform put it."""
+    where the grid transform and the config transform put it, with the background
+    replaced by the object there (replace) or added to it (add)."""
     values = np.zeros((6, 5, 4), np.float32)
     values[2, 3, 1] = 1.0
     values[1:4, 1:3, 1:3] += np.random.default_rng(0).uniform(0, 1, (3, 2, 2)).astype(np.float32)
     path = write_vdb(tmp_path / "g.vdb", values, voxel=0.5, origin_index=(-3, 1, 2))
     cfg = parse_render_config(dict(
         segments=6, receiver=dict(pixels=[1, 1]), medium=dict(sigma_a=0.01, sigma_b=0.02),
+        media_mixing=mixing,
         objects=[dict(type="vdb", file=str(path), grid="density",
                       transform=dict(scale=2.0, translate=[1, -1, 3]), sigma_a=0.5, sigma_b=4.0),
                  dict(type="sphere", center=[0, 0, 4], radius=1.5, sigma_a=0.3, sigma_b=0.7)]))
@@ -230,19 +233,40 @@ def test_media_lookup_matches_mirror_and_placement(device, tmp_path):
     world = 2.0 * 0.5 * ijk + np.array([1, -1, 3])
     density = values[2, 3, 1]
     _, sb_at = r.sigma(world[None, :])
-    assert sb_at[0] == pytest.approx(0.02 + 4.0 * density, rel=1e-5)
+    background = 0.02 * (max(1.0 - density, 0.0) if mixing == "replace" else 1.0)
+    assert density == 1.0 and sb_at[0] == pytest.approx(background + 4.0 * density, rel=1e-5)
+    outside = np.array([[0.0, 0.0, 100.0]])
+    assert r.sigma(outside)[1][0] == pytest.approx(0.02, rel=1e-6)
 
 
-def test_constant_vdb_equals_the_homogeneous_medium(device, tmp_path):
-    """A grid of density 0.5 around every path adds 0.5 × its σ to the background: with
-    the same seed (the same paths) the image equals that homogeneous medium's to float
-    rounding; with another seed, within the standard errors."""
+def test_replace_object_like_its_background_changes_nothing(device):
+    """Under `replace` a sphere with the background's own coefficients is no object: the
+    image is bit-identical to the empty scene's; under `add` it doubles σ inside and the
+    image changes."""
+    base = dict(segments=6, paths_per_pixel=256, seed=3, arclength=dict(sampling="log"),
+                medium=dict(WIDE, sigma_a=0.04, sigma_b=0.3),
+                receiver=dict(center=[0, 0, 4], normal=[0, 0, 1], width=4, height=4, pixels=[3, 3]))
+    same = dict(type="sphere", center=[0, 0, 2], radius=1.5, sigma_a=0.04, sigma_b=0.3)
+    empty = run(device, **base)
+    replaced = run(device, objects=[same], **base)
+    added = run(device, objects=[same], media_mixing="add", **base)
+    np.testing.assert_array_equal(replaced.log10, empty.log10)
+    assert np.max(np.abs(added.log10 - empty.log10)) > 1e-3
+
+
+@pytest.mark.parametrize("mixing, object_sigma_b", [("replace", 1.8), ("add", 1.6)])
+def test_constant_vdb_equals_the_homogeneous_medium(device, tmp_path, mixing, object_sigma_b):
+    """A grid of density 0.5 around every path gives 0.5 × its σ plus the background's
+    (replace: half of it; add: all of it): with the same seed (the same paths) the image
+    equals that homogeneous medium's to float rounding; with another seed, within the
+    standard errors."""
     path = write_vdb(tmp_path / "const.vdb", np.full((40, 40, 40), 0.5, np.float32), voxel=1.0,
                      origin_index=(-20, -20, -15))
     base = dict(segments=8, paths_per_pixel=4096, seed=5, arclength=dict(sampling="log"),
                 receiver=dict(center=[0, 0, 4], normal=[0, 0, 1], width=4, height=4, pixels=[5, 5]))
-    vdb = dict(type="vdb", file=str(path), grid="density", sigma_a=0.08, sigma_b=1.6)
-    with_grid = run(device, medium=dict(WIDE, sigma_a=0.0, sigma_b=0.2), objects=[vdb], **base)
+    vdb = dict(type="vdb", file=str(path), grid="density", sigma_a=0.08, sigma_b=object_sigma_b)
+    with_grid = run(device, medium=dict(WIDE, sigma_a=0.0, sigma_b=0.2), objects=[vdb],
+                    media_mixing=mixing, **base)
     homogeneous = run(device, medium=dict(WIDE, sigma_a=0.04, sigma_b=1.0), **base)
     np.testing.assert_allclose(with_grid.log10, homogeneous.log10, rtol=0, atol=2e-5)
     other = run(device, medium=dict(WIDE, sigma_a=0.04, sigma_b=1.0), **dict(base, seed=6))

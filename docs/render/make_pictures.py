@@ -85,6 +85,11 @@ def main(render_dir: Path) -> None:
         write_row(HERE / f"{group}.png", [read_png(render_dir / f"{n}.png") for n in names])
     for group, (empty, names) in RATIOS.items():
         write_row(HERE / f"{group}.png", ratio_tiles(render_dir, empty, names))
+    # The bunny scene is made by hand (README: make-vdb, then bunny.yaml); when it is
+    # there, its image beside its ratio to the empty scene.
+    if (render_dir / "bunny.exr").exists():
+        write_row(HERE / "bunny.png", [read_png(render_dir / "bunny.png"),
+                                       *ratio_tiles(render_dir, "cloud_behind_none", ["bunny"])])
 
 
 if __name__ == "__main__":
