@@ -3,8 +3,8 @@
 # convergence with the number of paths, 1e6, 1e7, 1e8 per cell (1e9 with --full).
 # No quadrature exists at this M and angle integration cannot close 64 free steps, so
 # the study compares the unbiased estimator with the dissertation's and with itself at
-# growing path counts. On a 2-core CPU (~1.6e6 paths/s) the full default study takes
-# about an hour; --convergence-paths 1e5,1e6,1e7 takes minutes; a GPU takes minutes.
+# growing path counts. On a 2-core CPU (~1.5e6 paths/s) the full default study takes
+# about 2.5 hours (66 s per cell at 1e8); --convergence-paths 1e5,1e6,1e7 takes ~17 min.
 title: "M = 66: FPI-RT path generation and its convergence"
 segments: 66
 paths: 1000000
