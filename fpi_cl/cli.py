@@ -377,18 +377,6 @@ def import_plots_check():
 
 # --- perturbation diagnostics (appendix C) and the coiling study ---------------------
 
-def _perturb_out_dir(out_dir: str):
-    from pathlib import Path
-    path = Path(out_dir)
-    if path.exists() and not path.is_dir():
-        raise UserError(f"--out: {path} is not a directory")
-    try:
-        path.mkdir(parents=True, exist_ok=True)
-    except OSError as err:
-        raise UserError(f"--out: cannot create {path} ({err.strerror or err.__class__.__name__})") from None
-    return path
-
-
 def _perturb_config(config, seed):
     from .config import load_solve_config, parse_solve_config
     cfg = load_solve_config(config)
@@ -419,7 +407,8 @@ def perturb_diagnostics(ctx, config, out_dir, device_spec, seed, quick):
     from .perturb_diagnostics import QUICK, Sizes, c3_overrides, run_diagnostics
 
     cfg = _perturb_config(config, seed)
-    out = _perturb_out_dir(out_dir)
+    from .output import prepare_out_dir
+    out = prepare_out_dir(out_dir)
     for note in c3_overrides(cfg):
         click.echo(f"note: C.3 environment: {note}", err=True)
     dev = open_device(device_spec)
@@ -465,7 +454,8 @@ def perturb_coiling(ctx, config, out_dir, device_spec, segments, precision, max_
     from .perturb_diagnostics import coiling_study
 
     cfg = _perturb_config(config, seed)
-    out = _perturb_out_dir(out_dir)
+    from .output import prepare_out_dir
+    out = prepare_out_dir(out_dir)
     checkpoints = [n for n in (10 ** 6, 3 * 10 ** 6, 10 ** 7, 3 * 10 ** 7, 10 ** 8, 3 * 10 ** 8, 10 ** 9)
                    if n <= max_paths] or [max_paths]
     gen_max = generation_max_paths or max_paths
@@ -522,7 +512,8 @@ def render_command(ctx, configs, device_spec, out_dir, paths_per_pixel, seed):
         if other != sc.source:
             raise UserError(f"{sc.source}: output.name: '{sc.config.output.name}' is also the "
                             f"output of {other}")
-    out = _render_dir(out_dir)
+    from .output import prepare_out_dir
+    out = prepare_out_dir(out_dir)
     dev = open_device(device_spec)
     done = 0
     for sc in scenes:
@@ -543,21 +534,6 @@ def render_command(ctx, configs, device_spec, out_dir, paths_per_pixel, seed):
         click.echo(f"{files['png']}: {line}")
     click.echo(f"images in {out}/ (NAME.png: log value; NAME.exr: linear value; "
                f"NAME_error.exr: relative standard error; NAME.json: details)")
-
-
-def _render_dir(out_dir: str):
-    import os
-    from pathlib import Path
-    path = Path(out_dir)
-    if path.exists() and not path.is_dir():
-        raise UserError(f"--out: {path} is not a directory")
-    try:
-        path.mkdir(parents=True, exist_ok=True)
-    except OSError as err:
-        raise UserError(f"--out: cannot make {path} ({err.strerror or err.__class__.__name__})") from None
-    if not os.access(path, os.W_OK):
-        raise UserError(f"--out: {path} is not writable")
-    return path
 
 
 @main.command("make-vdb")

@@ -192,15 +192,26 @@ def _format_error(err: ValidationError) -> str:
     return f"{loc}: {msg}"
 
 
-def parse_solve_config(data, source: str = "config") -> SolveConfig:
+def config_mapping(data, source: str) -> dict:
+    """A config document as a mapping (an empty document is an empty one)."""
     if data is None:
-        data = {}
+        return {}
     if not isinstance(data, dict):
         raise UserError(f"{source}: must be a YAML mapping of keys to values")
+    return data
+
+
+def validate_config(model, data, source: str, format_error=None):
+    """model validated from the document `data`; a schema error becomes one UserError line
+    naming the key (`format_error`: the model's own wording, default _format_error)."""
     try:
-        return SolveConfig.model_validate(data)
+        return model.model_validate(config_mapping(data, source))
     except ValidationError as err:
-        raise UserError(f"{source}: {_format_error(err)}") from None
+        raise UserError(f"{source}: {(format_error or _format_error)(err)}") from None
+
+
+def parse_solve_config(data, source: str = "config") -> SolveConfig:
+    return validate_config(SolveConfig, data, source)
 
 
 def read_yaml(path) -> dict:

@@ -104,7 +104,8 @@ def _vec(v) -> str:
     return "(" + ", ".join(_num(c) for c in v) + ")"
 
 
-def _percent(rel: float) -> str:
+def percent_text(rel: float) -> str:
+    """A relative error as a percentage with about two significant digits."""
     p = 100.0 * rel
     if p >= 9.95:
         return f"{p:.0f}%"
@@ -127,7 +128,7 @@ def cell(r) -> str:
         return "N/A"
     text = r.value
     if r.rel_stderr is not None and math.isfinite(r.rel_stderr):
-        text += " ±" + _percent(r.rel_stderr)
+        text += " ±" + percent_text(r.rel_stderr)
     return text + (MARK if unreliable(r) else "")
 
 
@@ -285,6 +286,31 @@ def write_atomic(path, text: str) -> None:
             f.flush()
             os.fsync(f.fileno())
     write_atomic_with(path, write_text)
+
+
+def write_atomic_bytes(path, data: bytes) -> None:
+    """write_atomic for bytes (PNG figures)."""
+    def write_data(tmp: str) -> None:
+        with open(tmp, "wb") as f:
+            f.write(data)
+            f.flush()
+            os.fsync(f.fileno())
+    write_atomic_with(path, write_data)
+
+
+def prepare_out_dir(path) -> Path:
+    """The --out folder, created if needed; fails (one line) before a long run when it is
+    not a folder or cannot be written."""
+    path = Path(path)
+    if path.exists() and not path.is_dir():
+        raise UserError(f"--out: {path} is not a directory")
+    try:
+        path.mkdir(parents=True, exist_ok=True)
+    except OSError as err:
+        raise UserError(f"--out: cannot create {path} ({err.strerror or err.__class__.__name__})") from None
+    if not os.access(path, os.W_OK):
+        raise UserError(f"--out: {path} is not writable")
+    return path
 
 
 def write_atomic_with(path, write: Callable[[str], None], suffix: str = ".tmp") -> None:

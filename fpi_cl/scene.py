@@ -15,8 +15,7 @@ from typing import Annotated, Literal, Optional, Union
 import numpy as np
 from pydantic import Field, ValidationError, field_validator, model_validator
 
-from .config import Medium, Strict, _format_error, _integer, _unit, _vector, read_yaml
-from .errors import UserError
+from .config import Medium, Strict, _format_error, _integer, _unit, _vector, read_yaml, validate_config
 
 Vec3 = tuple[float, float, float]
 MAX_PIXELS = 1 << 24
@@ -193,14 +192,7 @@ class _Relocated:
 
 
 def parse_render_config(data, source: str = "config") -> RenderConfig:
-    if data is None:
-        data = {}
-    if not isinstance(data, dict):
-        raise UserError(f"{source}: must be a YAML mapping of keys to values")
-    try:
-        return RenderConfig.model_validate(data)
-    except ValidationError as err:
-        raise UserError(f"{source}: {format_render_error(err)}") from None
+    return validate_config(RenderConfig, data, source, format_render_error)
 
 
 def load_render_config(path) -> RenderConfig:

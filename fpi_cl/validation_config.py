@@ -17,9 +17,10 @@ from __future__ import annotations
 from pathlib import Path
 from typing import Literal, Optional
 
-from pydantic import Field, ValidationError, field_validator, model_validator
+from pydantic import Field, field_validator, model_validator
 
-from .config import Endpoint, Medium, Strict, Sweep, _format_error, _integer, parse_solve_config, read_yaml
+from .config import (Endpoint, Medium, Strict, Sweep, _integer, config_mapping, parse_solve_config,
+                     read_yaml, validate_config)
 from .errors import UserError
 
 # name -> (solver, estimator, midpoint); quadrature has no solve config.
@@ -127,16 +128,10 @@ class ValidationConfig(Strict):
 
 
 def parse_validation_config(data, source: str = "config") -> ValidationConfig:
-    if data is None:
-        data = {}
-    if not isinstance(data, dict):
-        raise UserError(f"{source}: must be a YAML mapping of keys to values")
+    data = config_mapping(data, source)
     if "name" not in data and source != "config":
         data = {**data, "name": Path(source).stem}
-    try:
-        cfg = ValidationConfig.model_validate(data)
-    except ValidationError as err:
-        raise UserError(f"{source}: {_format_error(err)}") from None
+    cfg = validate_config(ValidationConfig, data, source)
     if cfg.name is None:
         cfg = cfg.model_copy(update={"name": "validation"})
     return cfg

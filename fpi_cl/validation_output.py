@@ -4,12 +4,9 @@ csv/NAME_WEIGHT_METHOD[_PATHS].csv (the dissertation's table layout) and the PNG
 from __future__ import annotations
 
 import datetime
-import os
-import tempfile
 from pathlib import Path
 
-from .errors import UserError
-from .output import write_atomic
+from .output import prepare_out_dir, write_atomic, write_atomic_bytes
 from .validation_report import file_stem, report_markdown, studies_json, table_csv
 
 REPORT = "validation.md"
@@ -18,40 +15,11 @@ CSV_DIR = "csv"
 
 
 def prepare_dir(path) -> Path:
-    """Create the output folder if needed; fail before a long run if it cannot be written."""
-    path = Path(path)
-    if path.exists() and not path.is_dir():
-        raise UserError(f"--out: {path} is not a directory")
-    try:
-        (path / CSV_DIR).mkdir(parents=True, exist_ok=True)
-    except OSError as err:
-        raise UserError(f"--out: {path}: cannot create ({err.strerror or err.__class__.__name__})") from None
-    if not os.access(path, os.W_OK) or not os.access(path / CSV_DIR, os.W_OK):
-        raise UserError(f"--out: {path} is not writable")
+    """Create the output folder and its csv/ if needed; fail before a long run if they
+    cannot be written."""
+    path = prepare_out_dir(path)
+    prepare_out_dir(path / CSV_DIR)
     return path
-
-
-def write_bytes_atomic(path, data: bytes) -> None:
-    path = Path(path)
-    try:
-        fd, tmp = tempfile.mkstemp(dir=path.parent, prefix=f".{path.name}.", suffix=".tmp")
-    except OSError as err:
-        raise UserError(f"{path}: cannot write ({err.strerror or err.__class__.__name__})") from None
-    try:
-        with os.fdopen(fd, "wb") as f:
-            f.write(data)
-            f.flush()
-            os.fsync(f.fileno())
-        umask = os.umask(0)
-        os.umask(umask)
-        os.chmod(tmp, 0o666 & ~umask)
-        os.replace(tmp, path)
-    except BaseException:
-        try:
-            os.unlink(tmp)
-        except FileNotFoundError:
-            pass
-        raise
 
 
 def write_outputs(studies, out_dir, command: str, version: str, echo=None) -> list:
@@ -63,7 +31,7 @@ def write_outputs(studies, out_dir, command: str, version: str, echo=None) -> li
     def save_png(name, data, key):
         if data is None:
             return
-        write_bytes_atomic(out / name, data)
+        write_atomic_bytes(out / name, data)
         figures.setdefault(key, []).append(name)
         written.append(out / name)
 

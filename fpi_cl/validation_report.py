@@ -9,7 +9,7 @@ import json
 import math
 from typing import Optional
 
-from .output import jsonable
+from .output import jsonable, percent_text
 from .validate import (Z_LIMIT, Study, Table, agreement, normalised_ratio, ratio, ratio_range,
                        z_score)
 
@@ -49,16 +49,7 @@ def angle_head(a) -> str:
 
 
 def percent(rel: Optional[float]) -> str:
-    if rel is None or not math.isfinite(rel):
-        return ""
-    p = 100.0 * rel
-    if p >= 9.95:
-        return f"{p:.0f}%"
-    if p >= 0.995:
-        return f"{p:.1f}%"
-    if p >= 0.0995:
-        return f"{p:.2f}%"
-    return f"{p:.1g}%"
+    return "" if rel is None or not math.isfinite(rel) else percent_text(rel)
 
 
 def cell_text(c, quadrature: bool = False) -> str:

@@ -460,7 +460,7 @@ def test_table_marker_and_percent():
     rows = {ln.split("|")[0].strip(): ln for ln in text.splitlines() if "|" in ln}
     assert rows["12"].rstrip().endswith("±3.1%") and rows["13"].rstrip().endswith("±3.1%*")
     assert any(ln.startswith("* ") for ln in text.splitlines())
-    assert [output._percent(x) for x in (0.031, 0.25, 0.0012, 2.5)] == ["3.1%", "25%", "0.12%", "250%"]
+    assert [output.percent_text(x) for x in (0.031, 0.25, 0.0012, 2.5)] == ["3.1%", "25%", "0.12%", "250%"]
 
 
 def test_write_atomic_replaces(tmp_path):
