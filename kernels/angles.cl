@@ -89,11 +89,7 @@ __kernel void generate(const ulong first_chunk, const ulong n_paths,
         if (first < n_paths) {
             realv lw = angle_log_contribution(first, key_lo, key_hi, stream, q, omega_s,
                                               omega_r, &wp);
-            real lanes[FPI_LANES];
-            lanes_store(lw, lanes);
-            for (int l = 0; l < FPI_LANES; ++l)
-                if (first + (ulong)l < n_paths)
-                    record_add(&rec, (double)lanes[l]);
+            record_add_lanes(&rec, lw, first, n_paths);
         }
     }
     group_reduce_store(rec, scratch, group_records);

@@ -71,22 +71,10 @@ __kernel void generate(const ulong first_chunk, const ulong n_paths,
         if (first < n_paths) {
             realv lw = sample_log_contribution(first, key_lo, key_hi, stream, q, q4.w,
                                                omega_s, omega_r, &wp);
-            real lanes[FPI_LANES];
-            lanes_store(lw, lanes);
-            for (int l = 0; l < FPI_LANES; ++l)
-                if (first + (ulong)l < n_paths)
-                    record_add(&rec, (double)lanes[l]);
+            record_add_lanes(&rec, lw, first, n_paths);
         }
     }
     group_reduce_store(rec, scratch, group_records);
-}
-
-inline void store_lanes_global(realv v, __global real *out, ulong base, ulong stride)
-{
-    real lanes[FPI_LANES];
-    lanes_store(v, lanes);
-    for (int l = 0; l < FPI_LANES; ++l)
-        out[base + (ulong)l * stride] = lanes[l];
 }
 
 // Diagnostic twin of `generate`: writes every path's steps, log mass factor, log-weight

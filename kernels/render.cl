@@ -210,23 +210,11 @@ __kernel void render(const ulong first_item, const ulong n_pixels, const uint it
                 vec3 omega;
                 realv s, s_min;
                 realv lc = render_sample(&ds, xr, &sc, &mw, &md, &omega, &s, &s_min);
-                real lanes[FPI_LANES];
-                lanes_store(lc, lanes);
-                for (int l = 0; l < FPI_LANES; ++l)
-                    if (first + (ulong)l < spp)
-                        record_add(&rec, (double)lanes[l]);
+                record_add_lanes(&rec, lc, first, spp);
             }
         }
     }
     group_reduce_store(rec, scratch, group_records);
-}
-
-inline void store_lanes(realv v, __global real *out, ulong base, ulong stride)
-{
-    real lanes[FPI_LANES];
-    lanes_store(v, lanes);
-    for (int l = 0; l < FPI_LANES; ++l)
-        out[base + (ulong)l * stride] = lanes[l];
 }
 
 // Diagnostic twin of `render` for one pixel: every sample's arrival direction, S, S_min
@@ -247,12 +235,12 @@ __kernel void render_samples(const ulong first, const ulong pixel, const uint ke
     realv s, s_min;
     realv lc = render_sample(&ds, xr, &sc, &mw, &md, &omega, &s, &s_min);
     __global real *row = out + i0 * 6;
-    store_lanes(omega.x, row, 0, 6);
-    store_lanes(omega.y, row, 1, 6);
-    store_lanes(omega.z, row, 2, 6);
-    store_lanes(s, row, 3, 6);
-    store_lanes(s_min, row, 4, 6);
-    store_lanes(lc, row, 5, 6);
+    store_lanes_global(omega.x, row, 0, 6);
+    store_lanes_global(omega.y, row, 1, 6);
+    store_lanes_global(omega.z, row, 2, 6);
+    store_lanes_global(s, row, 3, 6);
+    store_lanes_global(s_min, row, 4, 6);
+    store_lanes_global(lc, row, 5, 6);
 }
 
 inline realv load_lanes(__global const real *in, ulong base)
@@ -273,7 +261,7 @@ __kernel void media_joint_weights(__global const real *lambda, __global const re
 {
     MediaWeights mw = MEDIA_WEIGHTS_INIT;
     ulong i0 = get_global_id(0) * FPI_LANES;
-    store_lanes(media_joint_log_weight(&mw, load_lanes(lambda, i0), load_lanes(t, i0)), out, i0, 1);
+    store_lanes_global(media_joint_log_weight(&mw, load_lanes(lambda, i0), load_lanes(t, i0)), out, i0, 1);
 }
 
 // σ_a, σ_b at points (x, y, z rows); count a multiple of the lanes.
@@ -295,6 +283,6 @@ __kernel void media_sigma(__global const real *points, MEDIA_ARGS, __global real
 #endif
     realv sa, sb;
     media_at(&md, p, &sa, &sb);
-    store_lanes(sa, out, 2 * i0, 2);
-    store_lanes(sb, out, 2 * i0 + 1, 2);
+    store_lanes_global(sa, out, 2 * i0, 2);
+    store_lanes_global(sb, out, 2 * i0 + 1, 2);
 }
