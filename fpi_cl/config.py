@@ -105,6 +105,12 @@ def _integer(v):
     return v
 
 
+def _power_of_two(v):
+    if v is not None and v & (v - 1):
+        raise ValueError("must be a power of two")
+    return v
+
+
 class Chain(Strict):
     """Markov-chain settings of `solver: perturbation` (SPEC §5): each chain records
     `length` states, one every `thinning` crankshaft moves after `burn_in` moves, and
@@ -140,12 +146,7 @@ class SolveConfig(Strict):
     _ints = field_validator("segments", "paths", "seed", "batch_paths", "work_group_size",
                             mode="before")(lambda cls, v: None if v is None else _integer(v))
 
-    @field_validator("work_group_size")
-    @classmethod
-    def _pow2(cls, v):
-        if v is not None and v & (v - 1):
-            raise ValueError("must be a power of two")
-        return v
+    _pow2 = field_validator("work_group_size")(lambda cls, v: _power_of_two(v))
 
     @model_validator(mode="after")
     def _consistent(self):

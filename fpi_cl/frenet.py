@@ -40,9 +40,10 @@ from .analytic.random_flight import log_normaliser
 from .config import SolveConfig
 from .errors import UserError
 from .geometry import BoundaryCondition
+from .logsum import record_add
 from .perturb import attenuation_setup, chain_plan, chain_result, reduce_chains
 from .reference.frame import frame_basis
-from .reference.perturb import record_add, seed_chains
+from .reference.perturb import seed_chains
 from .reference.solver import joint_log_weight_fn
 from .reference.weights import path_log_weight
 from .solver import Result, infeasible_result

@@ -59,20 +59,25 @@ def records_from_log_weights(lw: np.ndarray, per_item: int) -> np.ndarray:
     recs = empty(items)
     for j in range(per_item):
         col = lw[j::per_item]
-        r = recs[: col.shape[0]]
-        finite = np.isfinite(col)
-        bad = np.isnan(col) | (np.isinf(col) & (col > 0))
-        l2 = np.where(finite, col * math.log2(math.e), r[:, 0])
-        e = np.maximum(r[:, 0], np.ceil(l2))
-        k = _rescale(r[:, 0], e)
-        t = np.where(finite, np.exp2(l2 - e), 0.0)
-        r[:, 0] = e
-        r[:, 1] = r[:, 1] * k + t
-        r[:, 2] = r[:, 2] * (k * k) + t * t
-        r[:, 3] += 1.0
-        r[:, 4] += finite
-        r[:, 5] += bad
+        record_add(recs[: col.shape[0]], col)
     return recs
+
+
+def record_add(records: np.ndarray, lw: np.ndarray) -> None:
+    """In place: one log-weight lw[i] into each record i, as reduce.clh's record_add."""
+    r = records
+    finite = np.isfinite(lw)
+    bad = np.isnan(lw) | (np.isinf(lw) & (lw > 0))
+    l2 = np.where(finite, lw * math.log2(math.e), r[:, 0])
+    e = np.maximum(r[:, 0], np.ceil(l2))
+    k = _rescale(r[:, 0], e)
+    t = np.where(finite, np.exp2(l2 - e), 0.0)
+    r[:, 0] = e
+    r[:, 1] = r[:, 1] * k + t
+    r[:, 2] = r[:, 2] * (k * k) + t * t
+    r[:, 3] += 1.0
+    r[:, 4] += finite
+    r[:, 5] += bad
 
 
 class PairwiseStream:

@@ -15,7 +15,8 @@ from typing import Annotated, Literal, Optional, Union
 import numpy as np
 from pydantic import Field, ValidationError, field_validator, model_validator
 
-from .config import Medium, Strict, _format_error, _integer, _unit, _vector, read_yaml, validate_config
+from .config import (Medium, Strict, _format_error, _integer, _power_of_two, _unit, _vector, read_yaml,
+                     validate_config)
 
 Vec3 = tuple[float, float, float]
 MAX_PIXELS = 1 << 24
@@ -142,12 +143,7 @@ class RenderConfig(Strict):
                             "work_group_size", mode="before")(
         lambda cls, v: None if v is None else _integer(v))
 
-    @field_validator("work_group_size")
-    @classmethod
-    def _pow2(cls, v):
-        if v is not None and v & (v - 1):
-            raise ValueError("must be a power of two")
-        return v
+    _pow2 = field_validator("work_group_size")(lambda cls, v: _power_of_two(v))
 
     @model_validator(mode="after")
     def _geometry(self):

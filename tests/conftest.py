@@ -5,7 +5,9 @@ from __future__ import annotations
 import os
 
 import pytest
+from click.testing import CliRunner
 
+from fpi_cl import cli
 from fpi_cl.config import parse_solve_config
 from fpi_cl.device import open_device
 from fpi_cl.geometry import boundary_conditions
@@ -32,3 +34,15 @@ def make_config(**keys):
 
 def first_bc(config):
     return boundary_conditions(config)[0]
+
+
+def runner():
+    # click < 8.2 mixes stderr into stdout unless told not to; 8.2 keeps them apart.
+    try:
+        return CliRunner(mix_stderr=False)
+    except TypeError:
+        return CliRunner()
+
+
+def invoke(*args):
+    return runner().invoke(cli.main, [str(a) for a in args])

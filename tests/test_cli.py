@@ -18,8 +18,8 @@ from pathlib import Path
 
 import pytest
 import yaml
-from click.testing import CliRunner
 
+from conftest import invoke
 import fpi_cl
 from fpi_cl import cli, output
 from fpi_cl.errors import Interrupted
@@ -58,18 +58,6 @@ def write_config(tmp_path, changes=None, name="run.yaml", **keys) -> Path:
     path = tmp_path / name
     path.write_text(yaml.safe_dump(data))
     return path
-
-
-def runner():
-    # click < 8.2 mixes stderr into stdout unless told not to; 8.2 keeps them apart.
-    try:
-        return CliRunner(mix_stderr=False)
-    except TypeError:
-        return CliRunner()
-
-
-def invoke(*args):
-    return runner().invoke(cli.main, [str(a) for a in args])
 
 
 def strict_json(text):

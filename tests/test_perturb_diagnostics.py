@@ -7,10 +7,9 @@ import math
 
 import numpy as np
 import pytest
-from click.testing import CliRunner
 
-from conftest import first_bc, make_config
-from fpi_cl import cli, solve
+from conftest import first_bc, invoke, make_config
+from fpi_cl import solve
 from fpi_cl.analytic.random_flight import treloar_density
 from fpi_cl.perturb_diagnostics import (annealed_estimate, autocorrelation, chi_square, e0_axis,
                                         e0_bin_probabilities, e0_cdf, e0_density, f_recursion,
@@ -118,17 +117,9 @@ def test_annealed_estimate_agrees_with_generation(device, weight, segments):
     assert abs(z) <= 4.0, (z, a, gen.value)
 
 
-def _invoke(*args):
-    try:
-        runner = CliRunner(mix_stderr=False)
-    except TypeError:
-        runner = CliRunner()
-    return runner.invoke(cli.main, [str(a) for a in args])
-
-
 def test_perturb_diagnostics_command_writes_every_part(tmp_path):
     out = tmp_path / "diag"
-    result = _invoke("perturb-diagnostics", CONFIG, "--out", out, "--quick")
+    result = invoke("perturb-diagnostics", CONFIG, "--out", out, "--quick")
     assert result.exit_code == 0, result.output
     for stem in ("c1_slice_histograms", "c2_running_average", "c3_e0_distribution", "autocorrelation"):
         assert (out / f"{stem}.png").stat().st_size > 1000
@@ -142,7 +133,7 @@ def test_perturb_diagnostics_command_writes_every_part(tmp_path):
 
 
 def test_perturb_coiling_command_small(tmp_path):
-    result = _invoke("perturb-coiling", CONFIG, "--out", tmp_path, "--segments", "6",
+    result = invoke("perturb-coiling", CONFIG, "--out", tmp_path, "--segments", "6",
                      "--precision", "float", "--max-paths", "4e4", "--chains", "16", "--no-annealing")
     assert result.exit_code == 0, result.output
     rows = json.loads((tmp_path / "coiling_float.json").read_text())
@@ -153,8 +144,8 @@ def test_perturb_coiling_command_small(tmp_path):
 
 
 def test_diagnostics_bad_input_is_one_line(tmp_path):
-    result = _invoke("perturb-diagnostics", tmp_path / "missing.yaml", "--out", tmp_path)
+    result = invoke("perturb-diagnostics", tmp_path / "missing.yaml", "--out", tmp_path)
     assert result.exit_code == 2 and "missing.yaml" in result.stderr and "Traceback" not in result.stderr
     (tmp_path / "file").write_text("x")
-    result = _invoke("perturb-diagnostics", CONFIG, "--out", tmp_path / "file")
+    result = invoke("perturb-diagnostics", CONFIG, "--out", tmp_path / "file")
     assert result.exit_code == 2 and "--out" in result.stderr

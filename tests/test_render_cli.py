@@ -11,9 +11,8 @@ from pathlib import Path
 import numpy as np
 import pytest
 import yaml
-from click.testing import CliRunner
 
-from fpi_cl import cli
+from conftest import invoke
 from fpi_cl.images import SCALE_ATTRIBUTE, read_exr
 from fpi_cl.render import Renderer
 
@@ -30,17 +29,6 @@ SCENE = dict(segments=6, paths_per_pixel=256, seed=1,
              arclength=dict(max_factor=4.0),
              medium=dict(sigma_a=0.04, sigma_b=0.5, mu=1.0, epsilon=0.3),
              output=dict(name="scene"))
-
-
-def runner():
-    try:
-        return CliRunner(mix_stderr=False)
-    except TypeError:
-        return CliRunner()
-
-
-def invoke(*args):
-    return runner().invoke(cli.main, [str(a) for a in args])
 
 
 def merged(base, changes):

@@ -12,9 +12,8 @@ from pathlib import Path
 
 import pytest
 import yaml
-from click.testing import CliRunner
 
-from fpi_cl import cli
+from conftest import invoke
 from fpi_cl.errors import Interrupted, UserError
 from fpi_cl.validate import Cell, Study, agreement, planned_runs, ratio, run_study, z_score
 from fpi_cl.validation_config import load_validation_config, parse_validation_config
@@ -30,17 +29,6 @@ SMALL = dict(
     # S = 11 at 135° is infeasible: an N/A cell.
     sweep=dict(arclength=[11, 16, 20], receiver_angle_deg=[0, 135]),
 )
-
-
-def runner():
-    try:
-        return CliRunner(mix_stderr=False)
-    except TypeError:
-        return CliRunner()
-
-
-def invoke(*args):
-    return runner().invoke(cli.main, [str(a) for a in args])
 
 
 def write(tmp_path, filename="study.yaml", **changes) -> Path:

@@ -6,7 +6,6 @@ line, so chain c after t moves is the kernel's chain c after t moves, up to roun
 """
 from __future__ import annotations
 
-import math
 
 import numpy as np
 
@@ -132,23 +131,6 @@ def seed_chains(chains, q, n_free: int, seed: int, precision: str = "float",
     return steps, found
 
 
-def record_add(records: np.ndarray, lw: np.ndarray) -> None:
-    """In place, one state per chain: the lanes' record_add (reduce.clh)."""
-    r = records
-    finite = np.isfinite(lw)
-    bad = np.isnan(lw) | (np.isinf(lw) & (lw > 0))
-    l2 = np.where(finite, lw * math.log2(math.e), r[:, 0])
-    e = np.maximum(r[:, 0], np.ceil(l2))
-    k = np.ldexp(1.0, np.maximum(r[:, 0] - e, -2100.0).astype(np.int64))
-    t = np.where(finite, np.exp2(l2 - e), 0.0)
-    r[:, 0] = e
-    r[:, 1] = r[:, 1] * k + t
-    r[:, 2] = r[:, 2] * (k * k) + t * t
-    r[:, 3] += 1.0
-    r[:, 4] += finite
-    r[:, 5] += bad
-
-
 def run_chains(bc, chains, seed: int, moves: int, joint_log_weight, burn_in: int = 0,
                thinning: int = 1, record_end: int | None = None, reproject_every: int = 0,
                refresh_every: int = 64, precision: str = "float", midpoint: str = "bridge",
@@ -179,7 +161,7 @@ def run_chains(bc, chains, seed: int, moves: int, joint_log_weight, burn_in: int
         if t % refresh_every == 0:
             lw = chain_log_weight(steps, omega_s, omega_r, joint_log_weight)
         if burn_in < t <= record_end and (t - burn_in) % thinning == 0:
-            record_add(records, lw)
+            logsum.record_add(records, lw)
             trace.append(lw.copy())
     return dict(steps=steps, log_weight=lw, records=records, seed_ok=ok,
                 trace=np.array(trace).reshape(len(trace), chains.shape[0]))
