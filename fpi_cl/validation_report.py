@@ -202,6 +202,27 @@ def _result_tables(study: Study, weight: str) -> list:
     return lines
 
 
+def _joined_rows(study: Study, items, cell_of, text) -> list:
+    """Table rows, S down and angle across, each cell the texts of several items (methods
+    or runs) joined by ' / ': text(item, key, cell_of(item, key)), or N/A where a cell is
+    infeasible."""
+    rows = []
+    for s in study.rows:
+        row = [f"{s:g}"]
+        for a in study.columns:
+            key = (s, a)
+            parts = []
+            for item in items:
+                c = cell_of(item, key)
+                if c is not None and not c.feasible:
+                    parts = ["N/A"]
+                    break
+                parts.append(text(item, key, c))
+            row.append(" / ".join(parts))
+        rows.append(row)
+    return rows
+
+
 def _agreement_lines(study: Study, weight: str) -> list:
     lines = []
     methods = [m for m in ("angles-measure", "generation-measure") if study.table(weight, m)]
@@ -214,24 +235,15 @@ def _agreement_lines(study: Study, weight: str) -> list:
                  f"cells {' / '.join(a.method for a in agreements)}; ({MARK}: an error bar "
                  "flagged unreliable, ESS < 100):")
     lines.append("")
-    rows = []
-    for s in study.rows:
-        row = [f"{s:g}"]
-        for a_ in study.columns:
-            key = (s, a_)
-            parts = []
-            for ag in agreements:
-                z = ag.z.get(key)
-                t = study.table(weight, ag.method).cell(key)
-                r = study.reference(weight).cell(key)
-                if t is not None and not t.feasible:
-                    parts = ["N/A"]
-                    break
-                flag = (t is not None and z is not None
-                        and not (t.trusted and (r.trusted or ref == "quadrature")))
-                parts.append(_z_text(z) + (MARK if flag else ""))
-            row.append(" / ".join(parts))
-        rows.append(row)
+    def z_text(ag, key, t):
+        z = ag.z.get(key)
+        r = study.reference(weight).cell(key)
+        flag = (t is not None and z is not None
+                and not (t.trusted and (r.trusted or ref == "quadrature")))
+        return _z_text(z) + (MARK if flag else "")
+
+    rows = _joined_rows(study, agreements, lambda ag, key: study.table(weight, ag.method).cell(key),
+                        z_text)
     lines += _md_table(["S"] + _angle_cols(study), rows) + [""]
     return lines
 
@@ -248,21 +260,13 @@ def _ratio_lines(study: Study, weight: str) -> list:
                  "normaliser that the dissertation could not compute (cells "
                  + " / ".join(t.method for t in biased) + "):")
     lines.append("")
-    rows = []
-    for s in study.rows:
-        row = [f"{s:g}"]
-        for a in study.columns:
-            parts = []
-            for t in biased:
-                c, r = t.cell((s, a)), ref.cell((s, a))
-                if c is not None and not c.feasible:
-                    parts = ["N/A"]
-                    break
-                rho = ratio(c, r)
-                nr = normalised_ratio(study, c, r)
-                parts.append("–" if rho is None else f"{rho:.3g} ({nr:.3g})")
-            row.append(" / ".join(parts))
-        rows.append(row)
+    def ratio_text(t, key, c):
+        r = ref.cell(key)
+        rho = ratio(c, r)
+        nr = normalised_ratio(study, c, r)
+        return "–" if rho is None else f"{rho:.3g} ({nr:.3g})"
+
+    rows = _joined_rows(study, biased, lambda t, key: t.cell(key), ratio_text)
     lines += _md_table(["S"] + _angle_cols(study), rows) + [""]
     return lines
 
@@ -327,20 +331,11 @@ def _convergence_lines(study: Study, weight: str, method: str, figure_names: dic
         lines.append(f"Change to the {last.paths:,}-path value, d (in standard errors of the change), "
                      "per path count:")
         lines.append("")
-        rows = []
-        for s in study.rows:
-            row = [f"{s:g}"]
-            for a in study.columns:
-                parts = []
-                for t in runs[:-1]:
-                    d = nested_change(t.cell((s, a)), last.cell((s, a)))
-                    c = t.cell((s, a))
-                    if c is not None and not c.feasible:
-                        parts = ["N/A"]
-                        break
-                    parts.append(_z_text(d) + ("" if c is None or c.trusted else MARK))
-                row.append(" / ".join(parts))
-            rows.append(row)
+        def change_text(t, key, c):
+            d = nested_change(c, last.cell(key))
+            return _z_text(d) + ("" if c is None or c.trusted else MARK)
+
+        rows = _joined_rows(study, runs[:-1], lambda t, key: t.cell(key), change_text)
         lines += _md_table(head, rows) + [""]
         ess = [(t.paths, min((c.ess for c in t.cells.values() if c.feasible and c.ess), default=0.0),
                 max((c.ess for c in t.cells.values() if c.feasible and c.ess), default=0.0)) for t in runs]
