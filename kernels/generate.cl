@@ -112,15 +112,7 @@ __kernel void joint_weights(const ulong count, __global const real *t_in, WEIGHT
     ulong i0 = get_global_id(0) * FPI_LANES;
     if (i0 >= count)
         return;
-    real t[FPI_LANES];
-    for (int l = 0; l < FPI_LANES; ++l)
-        t[l] = t_in[i0 + l];
-#if FPI_LANES == 1
-    realv tv = t[0];
-#else
-    realv tv = FPI_CAT(vload, FPI_LANES)(0, t);
-#endif
-    store_lanes_global(joint_log_weight(&wp, tv), out, i0, 1);
+    store_lanes_global(joint_log_weight(&wp, LANES_LOAD(t_in + i0)), out, i0, 1);
 }
 
 // Raw Philox4x32-10 blocks, lanes as built (the known-answer test). counters: 4 words

@@ -243,25 +243,13 @@ __kernel void render_samples(const ulong first, const ulong pixel, const uint ke
     store_lanes_global(lc, row, 5, 6);
 }
 
-inline realv load_lanes(__global const real *in, ulong base)
-{
-    real v[FPI_LANES];
-    for (int l = 0; l < FPI_LANES; ++l)
-        v[l] = in[base + l];
-#if FPI_LANES == 1
-    return v[0];
-#else
-    return FPI_CAT(vload, FPI_LANES)(0, v);
-#endif
-}
-
 // log K(λ, t) per input pair (the weight accuracy test); count a multiple of the lanes.
 __kernel void media_joint_weights(__global const real *lambda, __global const real *t,
                                   MEDIA_WEIGHT_ARGS, __global real *out)
 {
     MediaWeights mw = MEDIA_WEIGHTS_INIT;
     ulong i0 = get_global_id(0) * FPI_LANES;
-    store_lanes_global(media_joint_log_weight(&mw, load_lanes(lambda, i0), load_lanes(t, i0)), out, i0, 1);
+    store_lanes_global(media_joint_log_weight(&mw, LANES_LOAD(lambda + i0), LANES_LOAD(t + i0)), out, i0, 1);
 }
 
 // σ_a, σ_b at points (x, y, z rows); count a multiple of the lanes.
