@@ -5,9 +5,10 @@
     for r in results:
         print(r.arclength, r.receiver_angle_deg, r.value, r.rel_stderr)
 """
-from .config import SolveConfig, load_solve_config, parse_solve_config
-from .errors import Interrupted, NoDeviceError, UserError
-from .solver import Result, solve
+from fpi_cl.config.solve import SolveConfig, load_solve_config, parse_solve_config
+from fpi_cl.errors import Interrupted, NoDeviceError, UserError
+from fpi_cl.solvers.result import Result
+from fpi_cl.solvers.registry import solve
 
 __version__ = "0.1.0"
 __all__ = ["solve", "Result", "SolveConfig", "load_solve_config", "parse_solve_config",

@@ -54,7 +54,7 @@ def write_png(path: Path, img: np.ndarray) -> None:
 
 
 def read_log10(path: Path) -> np.ndarray:
-    from fpi_cl.images import read_exr
+    from fpi_cl.io.images import read_exr
     return read_exr(path, "log10")[0].astype(np.float64)
 
 

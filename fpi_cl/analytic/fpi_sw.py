@@ -1,4 +1,4 @@
-"""FPI-SW references for M = 4 (SPEC §3, §5; dissertation eq. 5.2-5.7, appendix D).
+"""FPI-SW references for M = 4 (docs/method.md §3, §5; dissertation eq. 5.2-5.7, appendix D).
 
 Path weight W = exp(-α Σ_j (1 - T_{j+1}·T_j)) over the M-1 joints, α = 1/(σ_b μ Δs),
 tangents T_0 = ω_S, T_1..T_N free unit steps, T_{M-1} = ω_R, and

@@ -1,4 +1,4 @@
-"""FPI-SW at M = 5 by direct 3-D quadrature of the discrete integral (SPEC §5).
+"""FPI-SW at M = 5 by direct 3-D quadrature of the discrete integral (docs/method.md §5).
 
 G_5 = Δs^{-3} ∫ dΩ(β_1) dΩ(β_2) dΩ(β_3) δ³(q - β_1 - β_2 - β_3) W, with W evaluated from
 the five tangents ω_S, β_1, β_2, β_3, ω_R directly (four joints). The first free step
@@ -19,7 +19,7 @@ import math
 import numpy as np
 from scipy.special import logsumexp
 
-from .step_quadrature import Rule, perpendicular_frame, sphere_nodes, step_nodes
+from fpi_cl.analytic.step_quadrature import Rule, perpendicular_frame, sphere_nodes, step_nodes
 
 DIRECT_RULE = Rule(48, 48)
 

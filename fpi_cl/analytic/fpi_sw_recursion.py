@@ -1,6 +1,6 @@
 """FPI-SW G_5 and G_6 by numerical integration of the recursion (dissertation eq. 5.8-5.9).
 
-Conventions (this project's, SPEC §1-§3): M segments, N = M - 2 free unit steps
+Conventions (this project's, docs/method.md §1-§3): M segments, N = M - 2 free unit steps
 β_1..β_N summing to q, tangents T_0 = ω_S, T_1..T_N = β_i, T_{N+1} = ω_R, and the weight
 W = exp(-α Σ_j (1 - T_{j+1}·T_j)) over the M - 1 joints. Write
 
@@ -34,7 +34,7 @@ import math
 import numpy as np
 from scipy.special import ive, logsumexp
 
-from .step_quadrature import Rule, sphere_nodes, step_nodes
+from fpi_cl.analytic.step_quadrature import Rule, sphere_nodes, step_nodes
 
 G5_RULE = Rule(48, 48)
 G6_RULE = Rule(32, 32)

@@ -14,9 +14,9 @@ from __future__ import annotations
 import math
 from dataclasses import dataclass, field
 
-from .fpi_sw import log_g4_closed_form, log_g4_quadrature
-from .fpi_sw_m5 import log_g5_direct
-from .fpi_sw_recursion import log_g5_recursion, log_g6_recursion
+from fpi_cl.analytic.fpi_sw import log_g4_closed_form, log_g4_quadrature
+from fpi_cl.analytic.fpi_sw_m5 import log_g5_direct
+from fpi_cl.analytic.fpi_sw_recursion import log_g5_recursion, log_g6_recursion
 
 MAX_SEGMENTS = 6
 

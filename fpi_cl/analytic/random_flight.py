@@ -1,4 +1,4 @@
-"""The random-flight normaliser (SPEC §2, appendix B), exact with mpmath.
+"""The random-flight normaliser (docs/method.md §2, appendix B), exact with mpmath.
 
 p_N(r) is the density in R³ of the sum of N independent uniform unit vectors
 (Rayleigh–Treloar). The total mass of the constrained measure μ_N^q is

@@ -6,11 +6,11 @@ import math
 
 import numpy as np
 
-from .. import logsum
-from .paths import circle_steps
-from .philox import DrawStream
-from .solver import joint_log_weight_fn, reference_estimate
-from .weights import path_log_weight
+from fpi_cl.model import records as logsum
+from fpi_cl.reference.paths import circle_steps
+from fpi_cl.reference.philox import DrawStream
+from fpi_cl.reference.solver import joint_log_weight_fn, reference_estimate
+from fpi_cl.reference.weights import path_log_weight
 
 
 def sphere_dir(u0, u1):
@@ -38,7 +38,7 @@ def angle_samples(paths, q, n_free: int, seed: int, stream: int = 0, precision: 
 
 def reference_angle_log_contributions(config, bc, first: int, count: int, seed: int, ws=None):
     """Per-sample log contributions, as the kernel's angle_log_contribution, in float64."""
-    from ..solver import weight_setup
+    from fpi_cl.model.weights import weight_setup
     ws = ws or weight_setup(config, bc)
     n_free = bc.n_free
     beta, log_circle, closes = angle_samples(np.arange(first, first + count, dtype=np.uint64),

@@ -3,10 +3,10 @@ from __future__ import annotations
 
 import numpy as np
 
-from ..plan import generator_plan
-from .frame import axis_of, dot, frame_basis
-from .lens import lens_make, lens_sample
-from .philox import DrawStream
+from fpi_cl.model.plan import generator_plan
+from fpi_cl.reference.frame import axis_of, dot, frame_basis
+from fpi_cl.reference.lens import lens_make, lens_sample
+from fpi_cl.reference.philox import DrawStream
 
 BRIDGE_DEFENSIVE_WEIGHT = 0.02
 MIDPOINTS = ("bridge", "uniform", "dissertation")

@@ -9,10 +9,10 @@ from __future__ import annotations
 
 import numpy as np
 
-from .. import logsum
-from .frame import axis_of, dot
-from .paths import generate_paths
-from .philox import DrawStream
+from fpi_cl.model import records as logsum
+from fpi_cl.reference.frame import axis_of, dot
+from fpi_cl.reference.paths import generate_paths
+from fpi_cl.reference.philox import DrawStream
 
 SEED_STREAM = 0
 CHAIN_STREAM = 1

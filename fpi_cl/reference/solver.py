@@ -3,10 +3,10 @@ from __future__ import annotations
 
 import numpy as np
 
-from .. import logsum
-from ..weights import BroadChebyshev, BroadTable
-from .paths import generate_paths
-from .weights import path_log_weight
+from fpi_cl.model import records as logsum
+from fpi_cl.model.weights import BroadChebyshev, BroadTable
+from fpi_cl.reference.paths import generate_paths
+from fpi_cl.reference.weights import path_log_weight
 
 
 def joint_log_weight_fn(config, ws):
@@ -22,7 +22,7 @@ def joint_log_weight_fn(config, ws):
 
 def reference_log_contributions(config, bc, first: int, count: int, seed: int, ws=None):
     """Per-path log contributions (as the kernel's sample_log_contribution) in float64."""
-    from ..solver import weight_setup
+    from fpi_cl.model.weights import weight_setup
     ws = ws or weight_setup(config, bc)
     paths = np.arange(first, first + count, dtype=np.uint64)
     y, beta, log_factor, valid = generate_paths(paths, bc.q, bc.n_free, seed, 0,
@@ -40,7 +40,8 @@ def reference_estimate(config, bc, paths: int, seed: int, batch: int = 1 << 14,
     batches of whole work-items, each batch a canonical tree pushed onto the stream.
     `contributions(config, bc, first, count, seed, ws)` gives the per-path log
     contributions (default: path generation)."""
-    from ..solver import CHUNK, weight_setup
+    from fpi_cl.model.records import CHUNK
+    from fpi_cl.model.weights import weight_setup
     contributions = contributions or reference_log_contributions
     ws = weight_setup(config, bc)
     stream = logsum.PairwiseStream()

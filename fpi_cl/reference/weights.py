@@ -3,7 +3,7 @@ from __future__ import annotations
 
 import numpy as np
 
-from .frame import dot
+from fpi_cl.reference.frame import dot
 
 
 def path_log_weight(beta: np.ndarray, omega_s, omega_r, joint_log_weight) -> np.ndarray:

@@ -1,0 +1,3 @@
+from fpi_cl.cli.app import main
+
+main()

@@ -1,0 +1,1 @@
+"""Configuration: the YAML schemas of solves, scenes and validation studies."""

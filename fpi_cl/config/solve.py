@@ -1,0 +1,236 @@
+"""Solve configs (docs/method.md §7): schema, defaults and one-line errors.
+
+Every key of docs/method.md §7 works as written; unknown keys are errors (a typo must not be
+silently ignored). `load_solve_config` raises UserError with "FILE: key: problem".
+"""
+from __future__ import annotations
+
+import math
+from pathlib import Path
+from typing import Literal, Optional
+
+import yaml
+from pydantic import BaseModel, ConfigDict, Field, ValidationError, field_validator, model_validator
+
+from fpi_cl.errors import UserError
+
+UNIT_TOLERANCE = 1e-6
+
+
+class Strict(BaseModel):
+    model_config = ConfigDict(extra="forbid", frozen=True)
+
+
+def _vector(v, name="vector"):
+    if not isinstance(v, (list, tuple)) or len(v) != 3:
+        raise ValueError("must be a list of 3 numbers")
+    out = []
+    for c in v:
+        if isinstance(c, bool) or not isinstance(c, (int, float)):
+            raise ValueError("must be a list of 3 numbers")
+        if not math.isfinite(c):
+            raise ValueError("must be finite")
+        out.append(float(c))
+    return tuple(out)
+
+
+def _unit(v):
+    v = _vector(v)
+    norm = math.sqrt(sum(c * c for c in v))
+    if norm == 0.0:
+        raise ValueError("must be a unit vector (got the zero vector)")
+    if abs(norm - 1.0) > UNIT_TOLERANCE:
+        raise ValueError(f"must be a unit vector (length {norm:.6g})")
+    return tuple(c / norm for c in v)
+
+
+class Medium(Strict):
+    sigma_a: float = Field(0.004, ge=0.0, allow_inf_nan=False)
+    sigma_b: float = Field(0.1, ge=0.0, allow_inf_nan=False)
+    mu: float = Field(1.0, gt=0.0, allow_inf_nan=False)
+    epsilon: float = Field(0.075, gt=0.0, allow_inf_nan=False)
+
+    @property
+    def sigma_t(self) -> float:
+        return self.sigma_a + self.sigma_b
+
+
+class Endpoint(Strict):
+    position: tuple[float, float, float]
+    direction: tuple[float, float, float]
+
+    _pos = field_validator("position", mode="before")(lambda cls, v: _vector(v))
+    _dir = field_validator("direction", mode="before")(lambda cls, v: _unit(v))
+
+
+class Sweep(Strict):
+    arclength: Optional[list[float]] = None
+    receiver_angle_deg: Optional[list[float]] = None
+
+    @field_validator("arclength")
+    @classmethod
+    def _positive(cls, v):
+        if v is not None:
+            if not v:
+                raise ValueError("must not be empty")
+            for s in v:
+                if not (math.isfinite(s) and s > 0):
+                    raise ValueError(f"must hold positive numbers (got {s})")
+        return v
+
+    @field_validator("receiver_angle_deg")
+    @classmethod
+    def _finite(cls, v):
+        if v is not None:
+            if not v:
+                raise ValueError("must not be empty")
+            if not all(math.isfinite(a) for a in v):
+                raise ValueError("must hold finite numbers")
+        return v
+
+
+def _integer(v):
+    # YAML reads 1e6 as a string and 1.0e6 as a float: accept both when integral.
+    if isinstance(v, bool):
+        raise ValueError("must be an integer")
+    if isinstance(v, str):
+        try:
+            v = float(v)
+        except ValueError:
+            raise ValueError("must be an integer") from None
+    if isinstance(v, float):
+        if not v.is_integer():
+            raise ValueError("must be an integer")
+        v = int(v)
+    return v
+
+
+def _power_of_two(v):
+    if v is not None and v & (v - 1):
+        raise ValueError("must be a power of two")
+    return v
+
+
+class Chain(Strict):
+    """Markov-chain settings of `solver: perturbation` (docs/method.md §5): each chain records
+    `length` states, one every `thinning` crankshaft moves after `burn_in` moves, and
+    re-projects its path onto the constraints every `reproject_every` moves (0: never)."""
+    length: int = Field(10_000, ge=1)
+    burn_in: int = Field(1_000, ge=0)
+    thinning: int = Field(1, ge=1)
+    reproject_every: int = Field(100, ge=0)
+
+    _ints = field_validator("length", "burn_in", "thinning", "reproject_every",
+                            mode="before")(lambda cls, v: _integer(v))
+
+
+class SolveConfig(Strict):
+    solver: Literal["generation", "angle-integration", "perturbation", "frenet-root-solve"] = "generation"
+    weight: Literal["fpi-rt", "fpi-sw", "unit"] = "fpi-rt"
+    estimator: Literal["measure", "uniform"] = "measure"
+    midpoint: Literal["bridge", "uniform", "dissertation"] = "bridge"
+    segments: int = Field(66, ge=4)
+    paths: int = Field(1_000_000, ge=1)
+    seed: int = Field(1, ge=0, lt=2 ** 64)
+    precision: Literal["float", "double"] = "float"
+    medium: Medium = Medium()
+    source: Endpoint = Endpoint(position=(0, 0, 0), direction=(1, 0, 0))
+    receiver: Endpoint = Endpoint(position=(10, 0, 0), direction=(1, 0, 0))
+    arclength: Optional[float] = Field(None, gt=0.0, allow_inf_nan=False)
+    sweep: Optional[Sweep] = None
+    chain: Optional[Chain] = None     # solver: perturbation only; defaults when absent
+    # Tuning that never changes the numbers (results are independent of both).
+    batch_paths: Optional[int] = Field(None, ge=1)
+    work_group_size: Optional[int] = Field(None, ge=1)
+
+    _ints = field_validator("segments", "paths", "seed", "batch_paths", "work_group_size",
+                            mode="before")(lambda cls, v: None if v is None else _integer(v))
+
+    _pow2 = field_validator("work_group_size")(lambda cls, v: _power_of_two(v))
+
+    @model_validator(mode="after")
+    def _consistent(self):
+        if self.arclength is None and (self.sweep is None or self.sweep.arclength is None):
+            raise ValueError("arclength: required (or give sweep.arclength)")
+        if self.midpoint == "dissertation" and self.estimator != "uniform":
+            raise ValueError("midpoint: 'dissertation' needs estimator: uniform "
+                             "(its density is not known, so it cannot be used with measure)")
+        if self.weight == "fpi-sw" and self.medium.sigma_b <= 0.0:
+            raise ValueError("medium.sigma_b: must be > 0 for weight: fpi-sw (α = 1/(σ_b μ Δs))")
+        return self
+
+
+def _format_error(err: ValidationError) -> str:
+    e = err.errors()[0]
+    loc = ".".join(str(p) for p in e["loc"])
+    msg = e["msg"]
+    for prefix in ("Value error, ", "Assertion failed, "):
+        if msg.startswith(prefix):
+            msg = msg[len(prefix):]
+    kind, got = e["type"], e.get("input")
+    if kind == "extra_forbidden":
+        msg = "unknown key"
+    elif kind == "missing":
+        msg = "required"
+    elif kind == "literal_error":
+        msg = f"{msg} (got {got!r})"
+    elif kind in ("greater_than_equal", "greater_than", "less_than", "less_than_equal"):
+        op = {"greater_than_equal": ">=", "greater_than": ">", "less_than": "<",
+              "less_than_equal": "<="}[kind]
+        limit = next(iter(e.get("ctx", {}).values()), "?")
+        msg = f"must be {op} {limit} (got {got!r})"
+        if loc == "segments":
+            msg += ": M < 4 leaves no path space"
+    elif kind in ("model_type", "dict_type", "model_attributes_type"):
+        msg = f"must be a mapping of keys (got {got!r})"
+    elif kind.endswith("_type") or kind.endswith("_parsing"):
+        msg = f"{msg.replace('Input should be', 'must be')} (got {got!r})"
+    msg = msg.replace("Input should be", "must be")
+    if not loc:
+        return msg
+    if msg.startswith(loc.split(".")[-1] + ":") or msg.startswith(loc + ":"):
+        return msg
+    return f"{loc}: {msg}"
+
+
+def config_mapping(data, source: str) -> dict:
+    """A config document as a mapping (an empty document is an empty one)."""
+    if data is None:
+        return {}
+    if not isinstance(data, dict):
+        raise UserError(f"{source}: must be a YAML mapping of keys to values")
+    return data
+
+
+def validate_config(model, data, source: str, format_error=None):
+    """model validated from the document `data`; a schema error becomes one UserError line
+    naming the key (`format_error`: the model's own wording, default _format_error)."""
+    try:
+        return model.model_validate(config_mapping(data, source))
+    except ValidationError as err:
+        raise UserError(f"{source}: {(format_error or _format_error)(err)}") from None
+
+
+def parse_solve_config(data, source: str = "config") -> SolveConfig:
+    return validate_config(SolveConfig, data, source)
+
+
+def read_yaml(path) -> dict:
+    path = Path(path)
+    try:
+        text = path.read_text()
+    except FileNotFoundError:
+        raise UserError(f"{path}: no such file") from None
+    except (IsADirectoryError, PermissionError, UnicodeDecodeError) as err:
+        raise UserError(f"{path}: cannot read ({err.__class__.__name__})") from None
+    try:
+        return yaml.safe_load(text)
+    except yaml.YAMLError as err:
+        mark = getattr(err, "problem_mark", None)
+        where = f" at line {mark.line + 1}" if mark is not None else ""
+        problem = getattr(err, "problem", None) or "invalid YAML"
+        raise UserError(f"{path}: invalid YAML{where}: {problem}") from None
+
+
+def load_solve_config(path) -> SolveConfig:
+    return parse_solve_config(read_yaml(path), str(path))

@@ -1,0 +1,166 @@
+// Path-perturbation solver (docs/method.md §5, dissertation ch. 4): per-lane Markov chains of
+// crankshaft moves (crankshaft.clh), seeded with generated paths (paths.clh).
+//
+// Chain c (c = first_chain + work-item * FPI_LANES + lane) keeps its free steps, its
+// current log-weight and its log-space record in global memory, so a chain continues
+// across launches; launches only decide how many moves run at a time, never which draws a
+// move uses: move t of chain c takes uniforms 2t and 2t+1 of Philox counter (c, ·, ·,
+// CHAIN_STREAM). Its seed is generated path c of the generation solver (stream 0), or
+// path c + a·2^40 for the first attempt a that is a valid path.
+//
+// Build options: see real.clh, paths.clh, weights.clh.
+#include "real.clh"
+#include "philox.clh"
+#include "frame.clh"
+#include "lens.clh"
+#include "weights.clh"
+#include "crankshaft.clh"
+
+#define SEED_STREAM 0u
+#define CHAIN_STREAM 1u
+#define ACCEPT_STREAM 2u     // Metropolis uniforms of tempered moves (beta > 0), one a move
+#define SEED_ATTEMPTS 32u
+
+// The seeding sink: stores the generator's steps in the chain state of the lanes that
+// are still looking for a valid seed.
+typedef struct {
+    __global real *state;
+    int count;
+    maskv store;
+} SeedSink;
+
+inline void path_sink_step(SeedSink *sink, vec3 step)
+{
+    vec3 old = state_load(sink->state, sink->count);
+    state_store(sink->state, sink->count, v3_select(sink->store, step, old));
+    sink->count += 1;
+}
+
+#define PATH_SINK SeedSink
+#include "paths.clh"
+
+#define WEIGHT_PARAM_ARGS \
+    __global const float *broad_table, const real t_scale, const int t_last, \
+    const real c0, const real inv_2eps2, const real sw_alpha
+#define WEIGHT_PARAMS_INIT {broad_table, t_scale, t_last, c0, inv_2eps2, sw_alpha}
+
+inline vec3 v3_arg(real4 v) { return v3((realv)(v.x), (realv)(v.y), (realv)(v.z)); }
+
+inline __global real *chain_state(__global real *state, ulong item)
+{
+    return state + item * (ulong)(FPI_N_FREE * 3 * FPI_LANES);
+}
+
+inline void empty_records(__global double *records, ulong lane0, ulong stride)
+{
+    LaneRecord r;
+    r.e = (doublev)(-1.0e300);   // RECORD_EMPTY_E of reduce.clh
+    r.s = r.s2 = r.n = r.n_valid = r.n_bad = (doublev)(0.0);
+    lane_record_store(records + lane0, stride, r);
+}
+
+// Seeds: the first valid generated path per lane; log-weight -inf (and seed_ok 0) for a
+// lane that found none in SEED_ATTEMPTS tries. Records start empty.
+__kernel void perturb_seed(const ulong first_chain, const ulong chains_pad,
+                           const uint key_lo, const uint key_hi,
+                           const real4 q4, const real4 omega_s4, const real4 omega_r4,
+                           WEIGHT_PARAM_ARGS,
+                           __global real *state, __global real *log_weight,
+                           __global double *records, __global int *seed_ok)
+{
+    WeightParams wp = WEIGHT_PARAMS_INIT;
+    ulong item = get_global_id(0), lane0 = item * FPI_LANES;
+    if (lane0 >= chains_pad)
+        return;
+    __global real *st = chain_state(state, item);
+    vec3 q = v3_arg(q4);
+    maskv found = (maskv)(0);
+    for (uint attempt = 0; attempt < SEED_ATTEMPTS && ANY(!found); ++attempt) {
+        DrawStream ds;
+        draws_init(&ds, first_chain + lane0 + ((ulong)attempt << 40), key_lo, key_hi, SEED_STREAM);
+        SeedSink sink = {st, 0, !found};
+        maskv valid;
+        generate_path(&ds, q, q4.w, &sink, &valid);
+        found = found | valid;
+    }
+    realv lw = chain_log_weight(st, v3_arg(omega_s4), v3_arg(omega_r4), &wp);
+    LANES_STORE(found ? lw : (realv)(-INFINITY), log_weight + lane0);
+    empty_records(records, lane0, chains_pad);
+    int flags[FPI_LANES];
+    mask_store(found, flags);
+    for (int l = 0; l < FPI_LANES; ++l)
+        seed_ok[lane0 + l] = flags[l] != 0;
+}
+
+// Log-weights of states the host wrote (custom seeds); records start empty.
+__kernel void perturb_weigh(const ulong chains_pad, const real4 omega_s4, const real4 omega_r4,
+                            WEIGHT_PARAM_ARGS,
+                            __global real *state, __global real *log_weight,
+                            __global double *records)
+{
+    WeightParams wp = WEIGHT_PARAMS_INIT;
+    ulong item = get_global_id(0), lane0 = item * FPI_LANES;
+    if (lane0 >= chains_pad)
+        return;
+    realv lw = chain_log_weight(chain_state(state, item), v3_arg(omega_s4), v3_arg(omega_r4), &wp);
+    LANES_STORE(lw, log_weight + lane0);
+    empty_records(records, lane0, chains_pad);
+}
+
+// Moves first_move .. first_move + moves - 1 of every chain. State t (after move t - 1) is recorded when
+// burn_in < t <= record_end and (t - burn_in) % thinning == 0; re-projection after every
+// reproject_every-th move (0: never), the log-weight recomputed from the geometry after
+// every refresh_every-th. trace non-null: the recorded log-weights, (state, chain).
+// beta > 0: Metropolis moves for W^beta μ, accept uniform t from stream ACCEPT_STREAM.
+__kernel void perturb_run(const ulong first_chain, const ulong chains_pad,
+                          const ulong first_move, const uint moves,
+                          const ulong burn_in, const uint thinning, const ulong record_end,
+                          const uint reproject_every, const uint refresh_every,
+                          const real beta, const uint key_lo, const uint key_hi,
+                          const real4 q4, const real4 omega_s4, const real4 omega_r4,
+                          WEIGHT_PARAM_ARGS,
+                          __global real *state, __global real *log_weight,
+                          __global double *records, __global float *trace)
+{
+    WeightParams wp = WEIGHT_PARAMS_INIT;
+    ulong item = get_global_id(0), lane0 = item * FPI_LANES;
+    if (lane0 >= chains_pad)
+        return;
+    __global real *st = chain_state(state, item);
+    vec3 q = v3_arg(q4), omega_s = v3_arg(omega_s4), omega_r = v3_arg(omega_r4);
+    realv lw = LANES_LOAD(log_weight + lane0);
+    LaneRecord rec = lane_record_load(records + lane0, chains_pad);
+    DrawStream ds;
+    draws_init(&ds, first_chain + lane0, key_lo, key_hi, CHAIN_STREAM);
+    ds.group = (uint)(first_move / 2);    // two uniforms a move, four a Philox group
+    if (first_move & 1) {                  // an odd start skips the group's first move
+        draws_next(&ds);
+        draws_next(&ds);
+    }
+    DrawStream acc;
+    draws_init(&acc, first_chain + lane0, key_lo, key_hi, ACCEPT_STREAM);
+    acc.group = (uint)(first_move / 4);
+    for (uint skip = 0; beta > R(0.0) && skip < (uint)(first_move % 4); ++skip)
+        draws_next(&acc);
+    ulong traced = 0;
+    for (uint m = 0; m < moves; ++m) {
+        ulong t = first_move + m + 1;
+        realv u_block = draws_next(&ds);
+        realv u_angle = draws_next(&ds);
+        realv u_accept = beta > R(0.0) ? draws_next(&acc) : (realv)(R(1.0));
+        lw += crankshaft_move(st, u_block, u_angle, omega_s, omega_r, &wp, beta, u_accept);
+        if (reproject_every && t % reproject_every == 0)
+            reproject(st, q);
+        if (t % refresh_every == 0)
+            lw = chain_log_weight(st, omega_s, omega_r, &wp);
+        if (t > burn_in && t <= record_end && (t - burn_in) % thinning == 0) {
+            lane_record_add(&rec, TO_DOUBLEV(lw));
+            if (trace) {
+                LANES_STORE(TO_FLOATV(lw), trace + traced * chains_pad + lane0);
+                traced += 1;
+            }
+        }
+    }
+    LANES_STORE(lw, log_weight + lane0);
+    lane_record_store(records + lane0, chains_pad, rec);
+}

@@ -1,0 +1,1 @@
+"""Files: tables, JSON and CSV, images (EXR, PNG), VDB volumes; atomic writes."""

@@ -1,0 +1,196 @@
+"""FPI-RT joint weights for media whose σ_b varies from joint to joint (docs/method.md §3, §6).
+
+In a render each joint has its own λ = σ_b(x) Δs N_p (σ_b at the joint, Δs per path), so
+the solver's per-λ Chebyshev fit (fpi_cl/weights.py) does not apply. The kernels split
+log K = log(narrow + broad) as the solver does; narrow (k = 0) does not depend on λ, and
+
+    broad(λ, t) = Σ_{k≥1} (λ^k / k!) g_k(t),  g_k(t) = (2π a_k)^{-3/2} e^{-t/(2 a_k)},
+
+with t = x², a_k = ε² + kμ. Written as broad = (e^λ - 1) · E[g_k | k ≥ 1] with k Poisson(λ),
+the table holds
+
+    h(u, t) = log broad(λ, t) - log(e^λ - 1),   u = log(1 + λ),
+
+a log-mean of a smooth function of k: analytic in λ at 0 (h → log g_1(t), so λ = 0 is
+simply the first row), like -1.5 log λ for large λ, and smooth in both variables. u is
+linear in λ for small λ and in log λ for large λ, where h is close to linear in each.
+The kernel interpolates with a 4-point cubic (Lagrange) in u and linearly in t: ~100 × 257
+nodes meet the 1e-5 docs/method.md §3 asks for. λ = 0 (σ_b = 0) gives broad = 0, K = narrow.
+
+The table is sized by measurement: h is computed on a grid twice as fine in both
+variables, the table is its even subgrid, and the interpolation error of log K (what
+matters: narrow + broad, not h alone) is measured at every other node of the fine grid;
+the axis with the larger error is refined until the largest error is below
+TABLE_TOLERANCE.
+"""
+from __future__ import annotations
+
+import math
+from dataclasses import dataclass
+from functools import lru_cache
+
+import numpy as np
+from scipy.special import gammaln, logsumexp
+
+from fpi_cl.model.weights import T_MAX, narrow_c0, phase_norm
+
+TABLE_TOLERANCE = 2e-6     # max |log K_table - log K_series| (relative error of W_S)
+LAMBDA_CEILING = 1e4       # largest λ a table covers (a joint in σ_b Δs ~ 7000)
+MAX_TABLE_NODES = 1 << 21  # 8 MiB of float32
+POISSON_WIDTH = 15.0       # terms kept: λ ± 15 sqrt(λ) (+ 40); the rest is < e^-100 of the sum
+
+
+def log_expm1(lam):
+    """log(e^λ - 1), accurate for small and large λ; -inf at λ = 0."""
+    lam = np.asarray(lam, dtype=np.float64)
+    with np.errstate(divide="ignore"):
+        return lam + np.log(-np.expm1(-lam))
+
+
+def _k_window(lam: float) -> np.ndarray:
+    spread = POISSON_WIDTH * math.sqrt(lam + 1.0) + 40.0
+    lo = max(1, int(lam - spread))
+    return np.arange(lo, int(lam + spread) + 1, dtype=np.float64)
+
+
+def log_broad_exact(lam: float, t, mu: float, eps: float) -> np.ndarray:
+    """log Σ_{k≥1} λ^k/k! g_k(t) for one λ > 0 (terms in the Poisson window only)."""
+    t = np.asarray(t, dtype=np.float64)
+    k = _k_window(lam)
+    a = eps * eps + k * mu
+    coef = k * math.log(lam) - gammaln(k + 1.0) - 1.5 * np.log(2.0 * math.pi * a)
+    return logsumexp(coef[None, :] - t.reshape(-1, 1) / (2.0 * a[None, :]), axis=1).reshape(t.shape)
+
+
+def h_exact(lam: float, t, mu: float, eps: float) -> np.ndarray:
+    return log_broad_exact(lam, t, mu, eps) - float(log_expm1(lam))
+
+
+def h_limit(t, mu: float, eps: float) -> np.ndarray:
+    """h as λ → 0: log g_1(t)."""
+    a1 = eps * eps + mu
+    return -1.5 * math.log(2.0 * math.pi * a1) - np.asarray(t, dtype=np.float64) / (2.0 * a1)
+
+
+def _log_add(a, b):
+    m = np.maximum(a, b)
+    with np.errstate(invalid="ignore"):
+        lo = np.minimum(a, b) - m
+    return m + np.log1p(np.exp(np.where(np.isfinite(lo), lo, -np.inf)))
+
+
+def cubic_weights(f):
+    """4-point Lagrange weights for nodes -1, 0, 1, 2 at offset f from node 0."""
+    f = np.asarray(f, dtype=np.float64)
+    return ((-f * (f - 1.0) * (f - 2.0) / 6.0), ((f + 1.0) * (f - 1.0) * (f - 2.0) / 2.0),
+            (-(f + 1.0) * f * (f - 2.0) / 2.0), ((f + 1.0) * f * (f - 1.0) / 6.0))
+
+
+@dataclass(frozen=True)
+class MediaWeightTable:
+    """h(u, t) at u = i / u_scale (i = 0..u_last), t = j / t_scale (j = 0..t_last), row-major
+    by u, float32 as the kernels read it; the narrow part's constants beside it."""
+    values: np.ndarray          # (u_last + 1, t_last + 1) float32, u_last >= 3
+    u_scale: float
+    t_scale: float
+    mu: float
+    epsilon: float
+    lambda_max: float           # the largest λ the table covers
+    max_error: float            # measured max |Δ log K| (host mirror, double arithmetic)
+
+    @property
+    def u_last(self) -> int:
+        return self.values.shape[0] - 1
+
+    @property
+    def t_last(self) -> int:
+        return self.values.shape[1] - 1
+
+    @property
+    def c0(self) -> float:
+        return narrow_c0(self.epsilon)
+
+    @property
+    def inv_2eps2(self) -> float:
+        return 1.0 / (2.0 * self.epsilon ** 2)
+
+    @property
+    def phase_norm(self) -> float:
+        return phase_norm(self.mu)
+
+    def h(self, lam, t) -> np.ndarray:
+        """Mirror of the kernel's lookup (double arithmetic): cubic in u, linear in t."""
+        lam = np.asarray(lam, dtype=np.float64)
+        t = np.asarray(t, dtype=np.float64)
+        pu = np.clip(np.log1p(lam) * self.u_scale, 0.0, self.u_last)
+        pt = np.clip(t * self.t_scale, 0.0, self.t_last)
+        i = np.clip(pu.astype(np.int64), 1, self.u_last - 2)     # stencil i-1 .. i+2
+        j = np.minimum(pt.astype(np.int64), self.t_last - 1)
+        f, g = pu - i, pt - j
+        v = self.values.astype(np.float64)
+        out = 0.0
+        for k, w in zip(range(-1, 3), cubic_weights(f)):
+            row = v[i + k, j] + g * (v[i + k, j + 1] - v[i + k, j])
+            out = out + w * row
+        return out
+
+    def log_joint(self, lam, t) -> np.ndarray:
+        """log K(λ, t) as the kernel computes it (media_joint_log_weight)."""
+        t = np.asarray(t, dtype=np.float64)
+        broad = self.h(lam, t) + log_expm1(lam)
+        return _log_add(self.c0 - t * self.inv_2eps2, broad)
+
+
+def h_nodes(us: np.ndarray, t: np.ndarray, mu: float, eps: float) -> np.ndarray:
+    rows = [h_limit(t, mu, eps) if u == 0.0 else h_exact(math.expm1(u), t, mu, eps) for u in us]
+    return np.stack(rows)
+
+
+def exact_log_joint(lam, t, mu: float, eps: float, h_values: np.ndarray) -> np.ndarray:
+    return _log_add(narrow_c0(eps) - np.asarray(t) / (2.0 * eps * eps), h_values + log_expm1(lam))
+
+
+@lru_cache(maxsize=16)
+def _build(mu: float, eps: float, u_hi: float, tolerance: float) -> MediaWeightTable:
+    u_step, t_step = 0.25, T_MAX / 32
+    stalled = {"u": False, "t": False}
+    last = {"u": math.inf, "t": math.inf}
+    while True:
+        n_u = max(4, int(math.ceil(u_hi / u_step - 1e-9)) + 1)
+        n_t = int(round(T_MAX / t_step)) + 1
+        fine_u = 0.5 * u_step * np.arange(2 * n_u - 1)
+        fine_t = np.linspace(0.0, T_MAX, 2 * n_t - 1)
+        fine = h_nodes(fine_u, fine_t, mu, eps)
+        table = MediaWeightTable(fine[::2, ::2].astype(np.float32), 1.0 / u_step,
+                                 (n_t - 1) / T_MAX, mu, eps, math.expm1((n_u - 1) * u_step), 0.0)
+        lam = np.expm1(fine_u)[:, None]
+        exact = exact_log_joint(lam, fine_t[None, :], mu, eps, fine)
+        approx = table.log_joint(np.broadcast_to(lam, fine.shape), np.broadcast_to(fine_t, fine.shape))
+        err = np.abs(approx - exact)
+        e = {"u": float(np.max(err[1::2, ::2])),      # between u nodes
+             "t": float(np.max(err[::2, 1::2]))}      # between t nodes
+        worst = max(e["u"], e["t"], float(np.max(err[1::2, 1::2])))
+        for axis in e:   # an axis whose refinement stopped paying (h not smooth there) rests
+            stalled[axis] = stalled[axis] or e[axis] > 0.5 * last[axis]
+        live = {a: v for a, v in e.items() if not stalled[a] and v > tolerance}
+        top = max(live.values(), default=0.0)
+        refine = [a for a, v in live.items() if v >= 0.25 * top or worst > 2.0 * top]
+        if worst <= tolerance or not refine or n_u * n_t * 2 > MAX_TABLE_NODES:
+            return MediaWeightTable(table.values, table.u_scale, table.t_scale, mu, eps,
+                                    table.lambda_max, worst)
+        for axis in ("u", "t"):
+            last[axis] = e[axis] if axis in refine else math.inf
+        if "u" in refine:
+            u_step *= 0.5
+        if "t" in refine:
+            t_step *= 0.5
+
+
+def build_media_weight_table(mu: float, eps: float, lambda_max: float,
+                             tolerance: float = TABLE_TOLERANCE) -> MediaWeightTable:
+    """The table for phase parameters (μ, ε) covering λ in [0, lambda_max] (the top is
+    rounded up to a whole unit of u so that nearby scenes share a cached table)."""
+    if not lambda_max <= LAMBDA_CEILING:
+        raise ValueError(f"λ = σ_b Δs N_p up to {lambda_max:.3g} exceeds {LAMBDA_CEILING:g}")
+    u_hi = float(math.ceil(math.log1p(max(lambda_max, 0.0)) + 1e-9))
+    return _build(float(mu), float(eps), max(u_hi, 1.0), float(tolerance))

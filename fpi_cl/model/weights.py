@@ -1,0 +1,187 @@
+"""Path weights (docs/method.md §3): the FPI-RT Poisson–Gaussian series, its kernel table, FPI-SW.
+
+FPI-RT, per joint turn x (eq. 3.18 with the Gaussian Fourier phase function A.11-A.12):
+    W_S(x) = e^{-σ_t Δs} Σ_k (λ^k / k!) (2π a_k)^{-3/2} exp(-x² / (2 a_k)),
+    λ = σ_b Δs N_p,  a_k = ε² + k μ,  N_p = sqrt(π μ / 2) / (1 - e^{-2/μ}).
+Each term of the power series of exp(σ_b Δs Z(p)) is a Gaussian integral, so the sum is
+exact. The kernels split it as narrow (k = 0, analytic) + broad (k >= 1, smooth in
+t = x²), and evaluate log broad(t) from a Chebyshev expansion in t (cheap in SIMD lanes)
+or, where the medium makes it too wiggly for that, from a table. Both are fitted and
+their accuracy measured here; the kernel's own accuracy is checked by the tests.
+"""
+from __future__ import annotations
+
+import math
+from dataclasses import dataclass
+from typing import Optional
+
+import numpy as np
+from numpy.polynomial import chebyshev
+from scipy.special import gammaln, logsumexp
+
+# Accuracy the kernel's table must meet, in log W per joint (relative error of W_S).
+TABLE_TOLERANCE = 2e-6
+TABLE_EMPTY = -1e30  # log broad where broad = 0 (σ_b = 0); finite so interpolation stays finite
+T_MAX = 4.0          # x = |T' - T| <= 2
+CHEB_COEFFS = 17     # degree 16; the kernel's Clenshaw loop has this many terms
+
+
+def phase_norm(mu: float) -> float:
+    return math.sqrt(math.pi * mu / 2.0) / -math.expm1(-2.0 / mu)
+
+
+def series_lambda(sigma_b: float, ds: float, mu: float) -> float:
+    return sigma_b * ds * phase_norm(mu)
+
+
+def _series_terms(lam: float) -> int:
+    return int(lam + 15.0 * math.sqrt(lam + 1.0) + 40.0)
+
+
+def _log_terms(t: np.ndarray, lam: float, mu: float, eps: float, first: int) -> np.ndarray:
+    k = np.arange(first, _series_terms(lam) + 1, dtype=np.float64)
+    a = eps * eps + k * mu
+    with np.errstate(divide="ignore"):
+        log_lam = math.log(lam) if lam > 0 else -math.inf
+    with np.errstate(invalid="ignore"):   # 0 * log 0 at k = 0 when λ = 0, discarded
+        coef = np.where(k > 0, k * log_lam, 0.0) - gammaln(k + 1.0) - 1.5 * np.log(2.0 * np.pi * a)
+    return coef[None, :] - np.asarray(t, dtype=np.float64).reshape(-1, 1) / (2.0 * a[None, :])
+
+
+def log_joint_series(x, lam: float, mu: float, eps: float) -> np.ndarray:
+    """log K(x) = log Σ_{k>=0} (λ^k/k!) (2π a_k)^{-3/2} e^{-x²/(2 a_k)}, exact to double rounding."""
+    x = np.asarray(x, dtype=np.float64)
+    return logsumexp(_log_terms(x.ravel() ** 2, lam, mu, eps, 0), axis=1).reshape(x.shape)
+
+
+def log_broad_series(t, lam: float, mu: float, eps: float) -> np.ndarray:
+    t = np.asarray(t, dtype=np.float64)
+    if lam <= 0.0:
+        return np.full(t.shape, -np.inf)
+    return logsumexp(_log_terms(t.ravel(), lam, mu, eps, 1), axis=1).reshape(t.shape)
+
+
+def narrow_c0(eps: float) -> float:
+    """log of the k = 0 term at x = 0: -1.5 log(2π ε²)."""
+    return -1.5 * math.log(2.0 * math.pi * eps * eps)
+
+
+def sw_alpha(sigma_b: float, mu: float, ds: float) -> float:
+    return 1.0 / (sigma_b * mu * ds)
+
+
+@dataclass(frozen=True)
+class BroadTable:
+    """log broad(t) on t = i / t_scale, i = 0..t_last, as the kernels read it (float32)."""
+    values: np.ndarray
+    t_scale: float
+    t_last: int
+    max_error: float   # max |log K_table - log K_series| over interval midpoints and quarters
+
+    def log_joint(self, t, c0: float, inv_2eps2: float) -> np.ndarray:
+        """Mirror of joint_log_weight in kernels/weights.clh (double arithmetic)."""
+        t = np.asarray(t, dtype=np.float64)
+        pos = np.clip(t * self.t_scale, 0.0, self.t_last)
+        i = np.minimum(pos.astype(np.int64), self.t_last - 1)
+        f = pos - i
+        v = self.values.astype(np.float64)
+        broad = v[i] + f * (v[i + 1] - v[i])
+        narrow = c0 - t * inv_2eps2
+        m = np.maximum(narrow, broad)
+        return m + np.log1p(np.exp(np.minimum(narrow, broad) - m))
+
+
+def build_broad_table(lam: float, mu: float, eps: float, tolerance: float = TABLE_TOLERANCE,
+                      max_size: int = 1 << 20) -> BroadTable:
+    """The smallest power-of-two table whose interpolated log K meets `tolerance`."""
+    size = 512
+    c0, inv = narrow_c0(eps), 1.0 / (2.0 * eps * eps)
+    while True:
+        t = np.linspace(0.0, T_MAX, size + 1)
+        values = log_broad_series(t, lam, mu, eps)
+        values = np.where(np.isfinite(values), values, TABLE_EMPTY).astype(np.float32)
+        table = BroadTable(values, size / T_MAX, size, 0.0)
+        probe = np.concatenate([(np.arange(size) + 0.5), (np.arange(size) + 0.25)]) / table.t_scale
+        err = float(np.max(np.abs(table.log_joint(probe, c0, inv)
+                                  - log_joint_series(np.sqrt(probe), lam, mu, eps))))
+        table = BroadTable(values, size / T_MAX, size, err)
+        if err <= tolerance or size >= max_size:
+            return table
+        size *= 2
+
+
+def _log_add(a, b):
+    m = np.maximum(a, b)
+    return m + np.log1p(np.exp(np.minimum(a, b) - m))
+
+
+@dataclass(frozen=True)
+class BroadChebyshev:
+    """log broad(t) = Σ c_k T_k(t/2 - 1) on [0, 4], float32 coefficients as the kernels use."""
+    values: np.ndarray
+    max_error: float
+
+    def log_broad(self, t) -> np.ndarray:
+        x = np.clip(np.asarray(t, dtype=np.float64), 0.0, T_MAX) * 0.5 - 1.0
+        return chebyshev.chebval(x, self.values.astype(np.float64))
+
+    def log_joint(self, t, c0: float, inv_2eps2: float) -> np.ndarray:
+        """Mirror of joint_log_weight in kernels/weights.clh (double arithmetic)."""
+        t = np.asarray(t, dtype=np.float64)
+        return _log_add(c0 - t * inv_2eps2, self.log_broad(t))
+
+
+def fit_broad_chebyshev(lam: float, mu: float, eps: float) -> BroadChebyshev:
+    c0, inv = narrow_c0(eps), 1.0 / (2.0 * eps * eps)
+    coef = chebyshev.chebinterpolate(lambda x: log_broad_series(2.0 * (x + 1.0), lam, mu, eps),
+                                     CHEB_COEFFS - 1).astype(np.float32)
+    fit = BroadChebyshev(coef, 0.0)
+    probe = np.linspace(0.0, T_MAX, 8193)
+    err = float(np.max(np.abs(fit.log_joint(probe, c0, inv)
+                              - log_joint_series(np.sqrt(probe), lam, mu, eps))))
+    return BroadChebyshev(coef, err)
+
+
+def build_broad_fit(lam: float, mu: float, eps: float, tolerance: float = TABLE_TOLERANCE):
+    """The Chebyshev expansion where it meets `tolerance`, else the table. σ_b = 0 (no
+    broad part) uses an empty table."""
+    if lam > 0.0:
+        fit = fit_broad_chebyshev(lam, mu, eps)
+        if fit.max_error <= tolerance:
+            return fit
+    return build_broad_table(lam, mu, eps, tolerance)
+
+
+@dataclass(frozen=True)
+class WeightSetup:
+    table: np.ndarray
+    t_scale: float
+    t_last: int
+    c0: float
+    inv_2eps2: float
+    sw_alpha: float
+    log_scale: float          # constant log factor the host applies (Δs^-3, e^{-σ_t S})
+    table_error: Optional[float]
+    chebyshev: bool = False   # broad part as a Chebyshev series (else a table)
+
+    @property
+    def defines(self) -> dict:
+        return {"FPI_BROAD_CHEB": CHEB_COEFFS} if self.chebyshev else {}
+
+
+def weight_setup(config: SolveConfig, bc: BoundaryCondition) -> WeightSetup:
+    m, ds = config.medium, bc.ds
+    log_scale = -3.0 * math.log(ds) if config.estimator == "measure" else 0.0
+    table, t_scale, t_last, c0, inv, alpha, err = np.zeros(2, np.float32), 1.0, 1, 0.0, 0.0, 0.0, None
+    cheb = False
+    if config.weight == "fpi-rt":
+        fit = build_broad_fit(series_lambda(m.sigma_b, ds, m.mu), m.mu, m.epsilon)
+        table, err = fit.values, fit.max_error
+        cheb = isinstance(fit, BroadChebyshev)
+        if not cheb:
+            t_scale, t_last = fit.t_scale, fit.t_last
+        c0, inv = narrow_c0(m.epsilon), 1.0 / (2.0 * m.epsilon ** 2)
+        log_scale -= m.sigma_t * bc.arclength      # e^{-σ_t Δs} on each of the M segments
+    elif config.weight == "fpi-sw":
+        alpha = sw_alpha(m.sigma_b, m.mu, ds)
+    return WeightSetup(table, t_scale, t_last, c0, inv, alpha, log_scale, err, cheb)

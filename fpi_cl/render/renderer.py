@@ -1,0 +1,518 @@
+"""Renders (docs/method.md §6): batching over (pixel, sample), per-pixel log-space records, images.
+
+Each pixel owns a power-of-two block of P = 2^items_log2 work-items; work-item c of pixel
+p evaluates samples [16c, 16c + 16) of that pixel (kernels/render.cl). Launches cover
+aligned power-of-two ranges of the flattened (pixel, item) space, so the device's
+work-group trees and the host's merges build one canonical pairwise tree per pixel:
+every pixel's record, hence its value, standard error and ESS, depends on the config and
+seed only (not on batch or work-group sizes).
+
+Random numbers: Philox4x32-10, key = seed, counter = (sample index, 0, draw block,
+stream = pixel index), pixels numbered row-major from the top-left.
+"""
+from __future__ import annotations
+
+import math
+import platform
+import time
+from dataclasses import dataclass, field
+from pathlib import Path
+from typing import Callable, Optional
+
+import numpy as np
+
+from fpi_cl.model import records as logsum
+from fpi_cl.errors import Interrupted, UserError
+from fpi_cl.model.media import Media
+from fpi_cl.model.media_weights import LAMBDA_CEILING, TABLE_TOLERANCE, build_media_weight_table
+from fpi_cl.model.plan import build_defines
+from fpi_cl.solvers.generation import pack_real4
+from fpi_cl.config.scene import ImagePlane, RenderConfig, arclength_bound, load_render_config, parse_render_config
+from fpi_cl.model.weights import log_joint_series, phase_norm
+
+CHUNK = 16                  # samples per work-item: part of the result's definition
+FIRST_LAUNCH_ITEMS = 1 << 10
+MAX_LAUNCH_ITEMS = 1 << 20
+LAUNCH_SECONDS = (0.1, 0.8)
+WEIGHT_ERROR_LIMIT = 1e-5   # docs/method.md §3: relative error of W_S
+SERIES_MAX_TERMS = 4000
+ESS_QUANTILES = (0.0, 0.01, 0.1, 0.5, 0.9, 1.0)
+PHILOX_LAYOUT = ("key = seed; counter = (sample index, 0, draw block, stream = pixel index); "
+                 "pixels row-major from the top-left; a path draws u_theta, u_phi, u_S, then "
+                 "the generator's uniforms")
+
+
+def _pow2_at_least(n: int) -> int:
+    return 1 << max(0, (n - 1).bit_length())
+
+
+def tree_reduce_rows(records: np.ndarray) -> np.ndarray:
+    """(rows, 2^k, 6) -> (rows, 6) along the canonical pairwise tree."""
+    r = records
+    while r.shape[1] > 1:
+        r = logsum.merge(r[:, 0::2], r[:, 1::2])
+    return r[:, 0]
+
+
+@dataclass
+class PixelEstimates:
+    """Per-pixel estimates from records (rows, columns): the arithmetic of
+    logsum.estimate, vectorised."""
+    log10: np.ndarray           # -inf where the value is 0
+    rel_stderr: np.ndarray      # NaN where undefined (value 0, or one sample)
+    ess: np.ndarray
+    valid_fraction: np.ndarray
+    bad: int
+
+    @classmethod
+    def from_records(cls, records: np.ndarray, shape) -> "PixelEstimates":
+        e, s, s2, n, n_valid, n_bad = (records[:, k] for k in range(6))
+        pos = s > 0.0
+        with np.errstate(divide="ignore", invalid="ignore"):
+            lg = np.where(pos, np.log10(np.where(pos, s, 1.0)) + e * math.log10(2.0)
+                          - np.log10(np.maximum(n, 1.0)), -np.inf)
+            rel = np.where(pos & (n > 1), np.sqrt(np.maximum(n * s2 / (s * s) - 1.0, 0.0)
+                                                  / np.maximum(n - 1.0, 1.0)), np.nan)
+            ess = np.where(pos, s * s / np.where(pos, s2, 1.0), 0.0)
+            vf = np.where(n > 0, n_valid / np.maximum(n, 1.0), 0.0)
+        return cls(lg.reshape(shape), rel.reshape(shape), ess.reshape(shape), vf.reshape(shape),
+                   int(n_bad.sum()))
+
+
+@dataclass
+class RenderResult:
+    config: RenderConfig
+    records: np.ndarray         # (pixels, 6), row-major from the top-left
+    estimates: PixelEstimates
+    device: str
+    seconds: dict
+    weights: dict
+    extra: dict = field(default_factory=dict)
+
+    @property
+    def log10(self) -> np.ndarray:
+        return self.estimates.log10
+
+    @property
+    def rel_stderr(self) -> np.ndarray:
+        return self.estimates.rel_stderr
+
+    @property
+    def ess(self) -> np.ndarray:
+        return self.estimates.ess
+
+    @property
+    def paths(self) -> int:
+        return int(self.records[:, 3].sum())
+
+    def error_summary(self) -> dict:
+        est = self.estimates
+        lit = np.isfinite(est.log10)
+        rel = est.rel_stderr[lit & np.isfinite(est.rel_stderr)]
+        ess = est.ess.ravel()
+        below = int(np.sum(ess < logsum.ESS_TRUSTED))
+        q = lambda a, p: float(np.quantile(a, p)) if a.size else None   # noqa: E731
+        out = {
+            "rel_stderr_median": q(rel, 0.5),
+            "rel_stderr_mean": float(rel.mean()) if rel.size else None,
+            "rel_stderr_quantiles": {f"p{int(100 * p):02d}": q(rel, p) for p in (0.1, 0.5, 0.9, 1.0)},
+            "ess_quantiles": {("min" if p == 0 else "max" if p == 1 else f"p{int(round(100 * p)):02d}"):
+                              q(ess, p) for p in ESS_QUANTILES},
+            "pixels": int(ess.size),
+            "pixels_ess_below_100": below,
+            "zero_pixels": int(np.sum(~lit)),
+            "valid_fraction_mean": float(est.valid_fraction.mean()),
+        }
+        return out
+
+    def warnings(self) -> list[str]:
+        w = []
+        s = self.error_summary()
+        if s["pixels_ess_below_100"]:
+            w.append(f"{s['pixels_ess_below_100']} of {s['pixels']} pixels have an effective sample "
+                     f"size < {logsum.ESS_TRUSTED:.0f}: their standard errors are not reliable")
+        if s["zero_pixels"]:
+            w.append(f"{s['zero_pixels']} pixels have no valid sample (value 0)")
+        if self.estimates.bad:
+            w.append(f"{self.estimates.bad} samples had NaN or +Inf weights and were dropped")
+        if self.weights.get("max_error", 0.0) > WEIGHT_ERROR_LIMIT:
+            w.append(f"joint weight error {self.weights['max_error']:.2g} > {WEIGHT_ERROR_LIMIT:g}")
+        return w
+
+    def sidecar(self, config_file: Optional[str] = None) -> dict:
+        lit = np.isfinite(self.log10)
+        hi = float(self.log10[lit].max()) if lit.any() else None
+        lo = float(self.log10[lit].min()) if lit.any() else None
+        quantity = ("irradiance: E = ∫ L cos θ dω over the hemisphere ω·n > 0"
+                    if self.config.receiver.integrate == "irradiance"
+                    else "average: (1/2π) ∫ L dω over the hemisphere ω·n > 0")
+        out = {
+            "config_file": config_file,
+            "config": self.config.model_dump(mode="json"),
+            "seed": self.config.seed,
+            "device": self.device,
+            "host": platform.node(),
+            "quantity": quantity + "; L = ∫_{S_min}^{S_max} G_M dS (eq. 6.1)",
+            "pixels": list(self.config.receiver.pixels),
+            "paths": self.paths,
+            "paths_per_pixel": self.config.paths_per_pixel,
+            "philox": PHILOX_LAYOUT,
+            "orientation": "row 0 at the +up edge; columns along up x normal",
+            "seconds": self.seconds,
+            "paths_per_second": (self.paths / self.seconds["render"]) if self.seconds.get("render") else None,
+            "value": {"log10_max": hi, "log10_min": lo,
+                      "max": logsum.format_value(hi) if hi is not None else "0",
+                      "min": logsum.format_value(lo) if lo is not None else "0"},
+            "error": self.error_summary(),
+            "weights": self.weights,
+            **self.extra,
+        }
+        w = self.warnings()
+        if w:
+            out["warning"] = "; ".join(w)
+        return out
+
+
+class Renderer:
+    """Builds the render kernel for one scene on one device and runs it."""
+
+    def __init__(self, config: RenderConfig, device, base_dir: Path = Path("."),
+                 media: Optional[Media] = None, unit_weight: bool = False):
+        import pyopencl as cl
+        t0 = time.perf_counter()
+        self.cl = cl
+        self.config = config
+        self.device = device
+        if config.precision == "double" and not device.has_double:
+            raise UserError(f"precision: 'double' is not supported by {device.label}")
+        self.lanes = device.lanes(config.precision)
+        self.real = np.float64 if config.precision == "double" else np.float32
+        self.real4 = cl.cltypes.double4 if config.precision == "double" else cl.cltypes.float4
+        self.plane = ImagePlane(config.receiver)
+        self.media = media if media is not None else Media(config, base_dir)
+        self.unit_weight = unit_weight
+        self._setup_weights()
+        self.setup_seconds = time.perf_counter() - t0
+        t1 = time.perf_counter()
+        self.program = device.build("render.cl", self.defines())
+        self.build_seconds = time.perf_counter() - t1
+        self._kernels = {}
+        self._buffers = self._upload()
+        self.weights["max_error"] = self._check_weights()
+
+    # --- set-up -----------------------------------------------------------------------
+
+    def _setup_weights(self):
+        c = self.config
+        m = c.medium
+        corners = self.plane.corner + np.array([[0, 0], [1, 0], [0, 1], [1, 1]]) @ np.stack(
+            [self.plane.col_step * self.plane.columns, self.plane.row_step * self.plane.rows])
+        s_bound = arclength_bound(c.emitter.position, corners, c.segments)
+        ds_max = c.arclength.max_factor * s_bound / c.segments
+        self.phase_norm = phase_norm(m.mu)
+        lam_max = self.media.sigma_b_max() * ds_max * self.phase_norm
+        if lam_max > LAMBDA_CEILING:
+            raise UserError(f"objects: σ_b up to {self.media.sigma_b_max():.3g} with Δs up to "
+                            f"{ds_max:.3g} gives λ = σ_b Δs N_p up to {lam_max:.3g}, more than "
+                            f"{LAMBDA_CEILING:g}: use more segments")
+        table = build_media_weight_table(m.mu, m.epsilon, lam_max)
+        self.series_terms = 0
+        if table.max_error > TABLE_TOLERANCE:
+            # The table cannot follow h for this phase function: sum the series instead.
+            terms = int(lam_max + 15.0 * math.sqrt(lam_max + 1.0) + 40.0)
+            if terms > SERIES_MAX_TERMS:
+                raise UserError(f"medium: μ = {m.mu:g} is too narrow for the weight table and λ up "
+                                f"to {lam_max:.3g} too large for the series")
+            self.series_terms = terms
+            k = np.arange(1, terms + 1, dtype=np.float64)
+            a = m.epsilon ** 2 + k * m.mu
+            from scipy.special import gammaln
+            coef = -gammaln(k + 1.0) - 1.5 * np.log(2.0 * math.pi * a)
+            self.weight_table = np.stack([coef, 1.0 / (2.0 * a)], axis=1).astype(np.float32).ravel()
+            self.weight_shape = (0.0, 0.0, 0, 0)
+        else:
+            self.weight_table = table.values.ravel()
+            self.weight_shape = (table.u_scale, table.t_scale, table.u_last, table.t_last)
+        self.table = table
+        self.lambda_max = lam_max
+        self.weights = {
+            "method": "series" if self.series_terms else "table",
+            "series_terms": self.series_terms or None,
+            "table_nodes": None if self.series_terms else list(table.values.shape),
+            "table_error": None if self.series_terms else table.max_error,
+            "rejected_table_error": table.max_error if self.series_terms else None,
+            "lambda_max": lam_max,
+            "ds_max": ds_max,
+            "mu": m.mu, "epsilon": m.epsilon,
+        }
+
+    def defines(self) -> dict:
+        c = self.config
+        d = build_defines(c.segments - 2)
+        d.update(FPI_DOUBLE=int(c.precision == "double"), FPI_LANES=self.lanes,
+                 FPI_MIDPOINT=0, FPI_CHUNK=CHUNK, FPI_SEGMENTS=c.segments,
+                 FPI_COSINE=int(c.receiver.integrate == "irradiance"),
+                 FPI_UNIT_WEIGHT=int(self.unit_weight),
+                 FPI_ARCLENGTH_LOG=int(c.arclength.sampling == "log"),
+                 FPI_MEDIA_SERIES_TERMS=self.series_terms)
+        d.update(self.media.kernel_arrays(self.real)["defines"])
+        return d
+
+    def _upload(self):
+        cl, ctx = self.cl, self.device.context
+        ro = cl.mem_flags.READ_ONLY | cl.mem_flags.COPY_HOST_PTR
+        arrays = self.media.kernel_arrays(self.real)
+        limit = self.device.device.max_mem_alloc_size
+        if arrays["data"].nbytes > limit:
+            raise UserError(f"objects: the VDB grids need {arrays['data'].nbytes / 2**20:.0f} MiB, "
+                            f"more than {self.device.label} allocates at once ({limit / 2**20:.0f} MiB)")
+        bufs = {k: cl.Buffer(ctx, ro, hostbuf=np.ascontiguousarray(arrays[k]))
+                for k in ("spheres", "grids", "dims", "data")}
+        bufs["weights"] = cl.Buffer(ctx, ro, hostbuf=np.ascontiguousarray(self.weight_table, np.float32))
+        return bufs
+
+    def _vec(self, v, w: float = 0.0):
+        return pack_real4(self.real4, v, w)
+
+    def media_args(self):
+        r, b, bg = self.real, self._buffers, self.config.medium
+        return [r(bg.sigma_a), r(bg.sigma_b), b["spheres"], b["grids"], b["dims"], b["data"]]
+
+    def weight_args(self):
+        r = self.real
+        us, ts, ul, tl = self.weight_shape
+        return [self._buffers["weights"], r(us), r(ts), np.int32(ul), np.int32(tl),
+                r(self.table.c0), r(self.table.inv_2eps2)]
+
+    def plane_args(self):
+        p = self.plane
+        return [np.uint32(p.columns), self._vec(p.corner), self._vec(p.col_step), self._vec(p.row_step)]
+
+    def scene_args(self):
+        c = self.config
+        return [self._vec(c.emitter.position), self._vec(c.emitter.direction),
+                self._vec(self.plane.normal), self.real(c.arclength.max_factor - 1.0),
+                self.real(self.phase_norm)]
+
+    def kernel(self, name: str):
+        k = self._kernels.get(name)
+        if k is None:
+            k = self._kernels[name] = self.cl.Kernel(self.program, name)
+        return k
+
+    def _check_weights(self) -> float:
+        """The device's joint weights against the exact series on a probe grid over
+        [0, λ_max] × [0, 4]: the accuracy this render's weights actually have."""
+        if self.unit_weight:
+            return 0.0
+        m = self.config.medium
+        lam = np.concatenate([[0.0], np.geomspace(1e-8, max(self.lambda_max, 1e-7), 47)])
+        t = np.linspace(0.0, 4.0, 32)
+        # Exact values at the inputs as the device holds them: rounding λ and t to float
+        # is an error of the inputs, not of the weight function.
+        lam, t = (np.asarray(a, self.real).astype(np.float64) for a in (lam, t))
+        lam_g, t_g = (a.ravel() for a in np.meshgrid(lam, t, indexing="ij"))
+        got = self.joint_weights(lam_g, t_g)
+        exact = np.concatenate([log_joint_series(np.sqrt(t), float(l), m.mu, m.epsilon) for l in lam])
+        # Float holds log K to |log K| 2^-24: 1e-5 is resolvable where |log K| <= 64 (below
+        # e^-64 a joint's weight is nil beside any straight path's anyway).
+        err = np.abs(got - exact)
+        self.weights["max_error_all"] = float(err.max())
+        return float(np.max(err[np.abs(exact) <= 64.0]))
+
+    # --- diagnostics (tests) -----------------------------------------------------------
+
+    def _run_small(self, name, items, *args):
+        local = 8 if items % 8 == 0 else 1
+        self.kernel(name)(self.device.queue, (items,), (local,), *args).wait()
+
+    def _padded(self, a: np.ndarray) -> tuple[np.ndarray, int]:
+        n = a.shape[0]
+        padded = -(-n // self.lanes) * self.lanes
+        out = np.zeros((padded,) + a.shape[1:], self.real)
+        out[:n] = a
+        return out, padded
+
+    def joint_weights(self, lam, t) -> np.ndarray:
+        """log K(λ, t) from the device (media_joint_weights)."""
+        cl, ctx = self.cl, self.device.context
+        lam = np.asarray(lam, float).ravel()
+        t = np.asarray(t, float).ravel()
+        a, n = self._padded(lam)
+        b, _ = self._padded(t)
+        ro = cl.mem_flags.READ_ONLY | cl.mem_flags.COPY_HOST_PTR
+        out = np.empty(n, self.real)
+        ob = cl.Buffer(ctx, cl.mem_flags.WRITE_ONLY, out.nbytes)
+        self._run_small("media_joint_weights", n // self.lanes, cl.Buffer(ctx, ro, hostbuf=a),
+                        cl.Buffer(ctx, ro, hostbuf=b), *self.weight_args(), ob)
+        cl.enqueue_copy(self.device.queue, out, ob)
+        return out[: lam.size].astype(np.float64)
+
+    def sigma(self, points) -> tuple[np.ndarray, np.ndarray]:
+        """(σ_a, σ_b) at world points from the device (media_sigma)."""
+        cl, ctx = self.cl, self.device.context
+        p = np.asarray(points, float).reshape(-1, 3)
+        a, n = self._padded(p)
+        out = np.empty((n, 2), self.real)
+        ob = cl.Buffer(ctx, cl.mem_flags.WRITE_ONLY, out.nbytes)
+        self._run_small("media_sigma", n // self.lanes,
+                        cl.Buffer(ctx, cl.mem_flags.READ_ONLY | cl.mem_flags.COPY_HOST_PTR,
+                                  hostbuf=np.ascontiguousarray(a)), *self.media_args(), ob)
+        cl.enqueue_copy(self.device.queue, out, ob)
+        return out[: p.shape[0], 0].astype(float), out[: p.shape[0], 1].astype(float)
+
+    def samples(self, pixel: int, first: int, count: int) -> dict:
+        """Every sample's ω, S, S_min and log contribution for samples first..first+count-1
+        of `pixel` (first a multiple of the lanes)."""
+        cl = self.cl
+        items = -(-count // self.lanes)
+        out = np.empty((items * self.lanes, 6), self.real)
+        ob = cl.Buffer(self.device.context, cl.mem_flags.WRITE_ONLY, out.nbytes)
+        seed = self.config.seed
+        self._run_small("render_samples", items, np.uint64(first), np.uint64(pixel),
+                        np.uint32(seed & 0xFFFFFFFF), np.uint32(seed >> 32), *self.plane_args(),
+                        *self.scene_args(), *self.media_args(), *self.weight_args(), ob)
+        cl.enqueue_copy(self.device.queue, out, ob)
+        out = out[:count].astype(np.float64)
+        return {"omega": out[:, :3], "s": out[:, 3], "s_min": out[:, 4], "log_contribution": out[:, 5]}
+
+    # --- the render --------------------------------------------------------------------
+
+    def run(self, progress: Optional[Callable[[int], None]] = None) -> RenderResult:
+        cl, c = self.cl, self.config
+        spp, n_pix = c.paths_per_pixel, self.plane.n_pixels
+        per_pixel = _pow2_at_least(-(-spp // CHUNK))
+        items_log2 = per_pixel.bit_length() - 1
+        kernel = self.kernel("render")
+        group = min(self.device.work_group_size(kernel, c.work_group_size), per_pixel)
+        total = n_pix * per_pixel
+        target = max(group, _pow2_at_least(-(-c.batch_paths // CHUNK)) if c.batch_paths
+                     else FIRST_LAUNCH_ITEMS)
+        adaptive = c.batch_paths is None
+        seed = c.seed
+        fixed = ([np.uint64(n_pix), np.uint32(items_log2), np.uint64(spp),
+                  np.uint32(seed & 0xFFFFFFFF), np.uint32(seed >> 32)]
+                 + self.plane_args() + self.scene_args() + self.media_args() + self.weight_args())
+        out = cl.Buffer(self.device.context, cl.mem_flags.WRITE_ONLY,
+                        size=8 * logsum.WORDS * max(1, MAX_LAUNCH_ITEMS // group))
+        scratch = cl.LocalMemory(8 * logsum.WORDS * group)
+        records = logsum.empty(n_pix)
+        partial = logsum.PairwiseStream()
+
+        def samples_before(item: int) -> int:
+            pix, rest = divmod(item, per_pixel)
+            if pix >= n_pix:
+                return n_pix * spp
+            return pix * spp + min(spp, rest * CHUNK)
+
+        start, kernel_ns, pos = time.perf_counter(), 0, 0
+        while pos < total:
+            align = pos & -pos if pos else MAX_LAUNCH_ITEMS
+            size = max(group, min(target, align, _pow2_at_least(total - pos), MAX_LAUNCH_ITEMS))
+            t0 = time.perf_counter()
+            evt = kernel(self.device.queue, (size,), (group,), np.uint64(pos), *fixed, out, scratch)
+            groups = np.empty((size // group, logsum.WORDS))
+            cl.enqueue_copy(self.device.queue, groups, out, wait_for=[evt])
+            kernel_ns += evt.profile.end - evt.profile.start
+            if size >= per_pixel:
+                first = pos // per_pixel
+                rows = tree_reduce_rows(groups.reshape(size // per_pixel, per_pixel // group, logsum.WORDS))
+                keep = min(rows.shape[0], n_pix - first)
+                records[first:first + keep] = rows[:keep]
+            else:
+                partial.push(logsum.tree_reduce(groups), int(math.log2(size)))
+                if (pos + size) % per_pixel == 0:
+                    records[pos // per_pixel] = partial.total()
+                    partial = logsum.PairwiseStream()
+            if progress:
+                progress(samples_before(pos + size) - samples_before(pos))
+            pos += size
+            took = time.perf_counter() - t0
+            if adaptive:
+                if took < LAUNCH_SECONDS[0] and target < MAX_LAUNCH_ITEMS:
+                    target *= 2
+                elif took > LAUNCH_SECONDS[1] and target > group:
+                    target //= 2
+        seconds = {"setup": self.setup_seconds, "build": self.build_seconds,
+                   "render": time.perf_counter() - start, "kernel": kernel_ns * 1e-9}
+        est = PixelEstimates.from_records(records, (self.plane.rows, self.plane.columns))
+        return RenderResult(c, records, est, self.device.label, seconds, dict(self.weights))
+
+
+@dataclass
+class PreparedScene:
+    """A validated config with its media loaded (VDB files read): what `fpi-cl render`
+    checks for every config before the first render starts."""
+    config: RenderConfig
+    source: Optional[str]
+    media: Media
+
+
+def prepare_scene(config, paths_per_pixel: Optional[int] = None,
+                  seed: Optional[int] = None) -> PreparedScene:
+    cfg, base, source = as_render_config(config)
+    updates = {k: v for k, v in (("paths_per_pixel", paths_per_pixel), ("seed", seed)) if v is not None}
+    if updates:
+        cfg = parse_render_config({**cfg.model_dump(exclude_none=True), **updates}, source or "config")
+    try:
+        media = Media(cfg, base)
+    except UserError as err:
+        raise UserError(f"{source}: {err}" if source else str(err)) from None
+    return PreparedScene(cfg, source, media)
+
+
+def summary_line(result: RenderResult) -> str:
+    s = result.error_summary()
+    cols, rows = result.config.receiver.pixels
+    secs = result.seconds.get("render", 0.0)
+    med = s["rel_stderr_median"]
+    parts = [f"{cols}x{rows} pixels, {result.paths:.3g} paths in {secs:.3g} s"
+             + (f" ({result.paths / secs:.3g} paths/s)" if secs > 0 else ""),
+             f"median relative error {med:.2g}" if med is not None else "no pixel has a value",
+             f"ESS < {logsum.ESS_TRUSTED:.0f} in {s['pixels_ess_below_100']} of {s['pixels']} pixels"]
+    return "; ".join(parts)
+
+
+def render_scene(scene: PreparedScene, device, out_dir,
+                 progress: Optional[Callable[[int], None]] = None):
+    """Render and write NAME.exr, NAME.png, NAME_error.exr, NAME.json into out_dir.
+    Returns (paths of the files, a one-line summary). KeyboardInterrupt writes nothing."""
+    from fpi_cl.io.images import write_render
+    result = Renderer(scene.config, device, media=scene.media).run(progress)
+    t0 = time.perf_counter()
+    sidecar = result.sidecar(scene.source)
+    files = write_render(out_dir, scene.config.output.name, result.log10, result.rel_stderr, sidecar)
+    result.seconds["write"] = time.perf_counter() - t0
+    return files, summary_line(result)
+
+
+def as_render_config(config) -> tuple[RenderConfig, Path, Optional[str]]:
+    if isinstance(config, RenderConfig):
+        return config, Path("."), None
+    if isinstance(config, dict):
+        return parse_render_config(config), Path("."), None
+    return load_render_config(config), Path(config).resolve().parent, str(config)
+
+
+def render(config, device=None, out: Optional[str] = None,
+           progress: Optional[Callable[[int], None]] = None,
+           paths_per_pixel: Optional[int] = None, seed: Optional[int] = None) -> RenderResult:
+    """Render `config` (a RenderConfig, a dict or a YAML path). `device`: a Device or a
+    --device spec. With `out`, writes NAME.exr, NAME.png, NAME_error.exr, NAME.json there
+    (atomically). Raises Interrupted([]) on Ctrl-C."""
+    from fpi_cl.device.opencl import Device, open_device
+    from fpi_cl.io.images import write_render
+    cfg, base, source = as_render_config(config)
+    updates = {k: v for k, v in (("paths_per_pixel", paths_per_pixel), ("seed", seed)) if v is not None}
+    if updates:
+        cfg = parse_render_config({**cfg.model_dump(exclude_none=True), **updates}, source or "config")
+    dev = device if isinstance(device, Device) else open_device(device)
+    try:
+        result = Renderer(cfg, dev, base).run(progress)
+    except KeyboardInterrupt:
+        raise Interrupted([]) from None
+    if out is not None:
+        t0 = time.perf_counter()
+        write_render(out, cfg.output.name, result.log10, result.rel_stderr, result.sidecar(source))
+        result.seconds["write"] = time.perf_counter() - t0
+    return result

@@ -1,0 +1,1 @@
+"""Solvers of G_M for boundary conditions (the `solver:` key)."""

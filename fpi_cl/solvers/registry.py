@@ -1,0 +1,59 @@
+"""The solvers by their `solver:` name, and `solve`, which runs one for every boundary
+condition of a config. Each solver class takes (config, device) and has
+run(bc, paths, seed, progress) -> Result."""
+from __future__ import annotations
+
+from typing import Callable, Optional
+
+from fpi_cl.config.solve import SolveConfig, load_solve_config, parse_solve_config
+from fpi_cl.errors import Interrupted, UserError
+from fpi_cl.model.geometry import boundary_conditions
+from fpi_cl.solvers.angles import AngleIntegrationSolver
+from fpi_cl.solvers.frenet import FrenetRootSolver
+from fpi_cl.solvers.generation import GenerationSolver
+from fpi_cl.solvers.perturbation import PerturbationSolver
+from fpi_cl.solvers.result import Result
+
+SOLVERS = {
+    "generation": GenerationSolver,
+    "angle-integration": AngleIntegrationSolver,
+    "perturbation": PerturbationSolver,
+    "frenet-root-solve": FrenetRootSolver,
+}
+
+
+def solver_class(name: str):
+    try:
+        return SOLVERS[name]
+    except KeyError:
+        raise UserError(f"solver: '{name}' is not available in this version "
+                        f"(one of {', '.join(SOLVERS)})") from None
+
+
+def as_config(config) -> SolveConfig:
+    if isinstance(config, SolveConfig):
+        return config
+    if isinstance(config, dict):
+        return parse_solve_config(config)
+    return load_solve_config(config)
+
+
+def solve(config, device=None, paths: Optional[int] = None, seed: Optional[int] = None,
+          progress: Optional[Callable[[int], None]] = None) -> list[Result]:
+    """Evaluate G_M for every boundary condition of `config` (a SolveConfig, a dict or a
+    YAML path). `device`: a Device, or a --device spec. Raises Interrupted on Ctrl-C with
+    the finished conditions' results."""
+    from fpi_cl.device.opencl import Device, open_device
+    cfg = as_config(config)
+    updates = {k: v for k, v in (("paths", paths), ("seed", seed)) if v is not None}
+    if updates:
+        cfg = parse_solve_config({**cfg.model_dump(exclude_none=True), **updates})
+    dev = device if isinstance(device, Device) else open_device(device)
+    results: list[Result] = []
+    try:
+        solver = solver_class(cfg.solver)(cfg, dev)
+        for bc in boundary_conditions(cfg):
+            results.append(solver.run(bc, cfg.paths, cfg.seed, progress))
+    except KeyboardInterrupt:
+        raise Interrupted(results) from None
+    return results

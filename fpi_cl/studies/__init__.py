@@ -1,0 +1,2 @@
+"""Studies built on the solvers: validation, perturbation diagnostics, the benchmark and
+the random-flight identity."""

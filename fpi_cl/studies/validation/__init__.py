@@ -1,0 +1,1 @@
+"""`fpi-cl validate`: studies against quadrature and between methods, and their report."""

@@ -1,0 +1,39 @@
+"""Helpers the tests share: configs in the dissertation's validation environment and a
+CLI runner."""
+from __future__ import annotations
+
+from click.testing import CliRunner
+
+from fpi_cl.cli import app as cli
+from fpi_cl.config.solve import parse_solve_config
+from fpi_cl.model.geometry import boundary_conditions
+
+# The dissertation's validation environment (Table 5.1, figure 5.14).
+VALIDATION = dict(
+    medium=dict(sigma_a=0.004, sigma_b=0.1, mu=1.0, epsilon=0.075),
+    source=dict(position=[0, 0, 0], direction=[1, 0, 0]),
+    receiver=dict(position=[10, 0, 0], direction=[1, 0, 0]),
+)
+
+
+def make_config(**keys):
+    """A validated SolveConfig: the validation environment updated with `keys`."""
+    data = {**VALIDATION, "arclength": 12.0, "paths": 10000, "seed": 1}
+    data.update(keys)
+    return parse_solve_config(data)
+
+
+def first_bc(config):
+    return boundary_conditions(config)[0]
+
+
+def runner():
+    # click < 8.2 mixes stderr into stdout unless told not to; 8.2 keeps them apart.
+    try:
+        return CliRunner(mix_stderr=False)
+    except TypeError:
+        return CliRunner()
+
+
+def invoke(*args):
+    return runner().invoke(cli.main, [str(a) for a in args])
