@@ -126,6 +126,8 @@ class RenderConfig(Strict):
     paths_per_pixel: int = Field(20000, ge=1)
     seed: int = Field(1, ge=0, lt=2 ** 64)
     precision: Literal["float", "double"] = "float"
+    # The path generator's split proposal, as for solves (docs/method.md §2).
+    midpoint: Literal["bridge", "uniform", "dissertation"] = "bridge"
     emitter: Emitter = Emitter()
     receiver: Receiver = Receiver()
     arclength: Arclength = Arclength()
@@ -147,6 +149,9 @@ class RenderConfig(Strict):
 
     @model_validator(mode="after")
     def _geometry(self):
+        if self.midpoint == "dissertation":
+            raise ValueError("midpoint: 'dissertation' has no known density, so a render (an "
+                             "integral over paths) cannot use it; use bridge or uniform")
         r, e = self.receiver, self.emitter
         up, n = np.array(r.up), np.array(r.normal)
         if np.linalg.norm(up - np.dot(up, n) * n) < 1e-6 * np.linalg.norm(up):

@@ -122,7 +122,8 @@ class Device:
             # Single-precision denormals are flushed: x86 CPUs run them in microcode (the
             # solver ran at half speed from exp() underflowing), and values below 1e-38 carry
             # nothing here, where weights live in log space.
-            options = ([f"-I{KERNEL_DIR}", "-cl-denorms-are-zero"]
+            # Argument info lets the host bind kernel arguments by name (device/host.py).
+            options = ([f"-I{KERNEL_DIR}", "-cl-denorms-are-zero", "-cl-kernel-arg-info"]
                        + os.environ.get("FPI_CL_BUILD_FLAGS", "").split()
                        + [f"-D{k}={v}" for k, v in sorted(defines.items())])
             prg = cl.Program(self.context, source).build(options=options)

@@ -21,37 +21,22 @@ from typing import Callable, Optional
 
 import numpy as np
 
-from fpi_cl.model import records as logsum
+from fpi_cl.config.scene import ImagePlane, RenderConfig, arclength_bound, load_render_config, parse_render_config
+from fpi_cl.device.host import KernelHost, first_launch_items, reduce_rows
 from fpi_cl.errors import Interrupted, UserError
+from fpi_cl.model import records as logsum
 from fpi_cl.model.media import Media
 from fpi_cl.model.media_weights import LAMBDA_CEILING, TABLE_TOLERANCE, build_media_weight_table
-from fpi_cl.model.plan import build_defines
-from fpi_cl.solvers.generation import pack_real4
-from fpi_cl.config.scene import ImagePlane, RenderConfig, arclength_bound, load_render_config, parse_render_config
+from fpi_cl.model.records import CHUNK, pow2_at_least
 from fpi_cl.model.weights import log_joint_series, phase_norm
+from fpi_cl.solvers.generation import generator_defines, seed_args
 
-CHUNK = 16                  # samples per work-item: part of the result's definition
-FIRST_LAUNCH_ITEMS = 1 << 10
-MAX_LAUNCH_ITEMS = 1 << 20
-LAUNCH_SECONDS = (0.1, 0.8)
 WEIGHT_ERROR_LIMIT = 1e-5   # docs/method.md §3: relative error of W_S
 SERIES_MAX_TERMS = 4000
 ESS_QUANTILES = (0.0, 0.01, 0.1, 0.5, 0.9, 1.0)
 PHILOX_LAYOUT = ("key = seed; counter = (sample index, 0, draw block, stream = pixel index); "
                  "pixels row-major from the top-left; a path draws u_theta, u_phi, u_S, then "
                  "the generator's uniforms")
-
-
-def _pow2_at_least(n: int) -> int:
-    return 1 << max(0, (n - 1).bit_length())
-
-
-def tree_reduce_rows(records: np.ndarray) -> np.ndarray:
-    """(rows, 2^k, 6) -> (rows, 6) along the canonical pairwise tree."""
-    r = records
-    while r.shape[1] > 1:
-        r = logsum.merge(r[:, 0::2], r[:, 1::2])
-    return r[:, 0]
 
 
 @dataclass
@@ -178,25 +163,20 @@ class Renderer:
 
     def __init__(self, config: RenderConfig, device, base_dir: Path = Path("."),
                  media: Optional[Media] = None, unit_weight: bool = False):
-        import pyopencl as cl
         t0 = time.perf_counter()
-        self.cl = cl
         self.config = config
         self.device = device
-        if config.precision == "double" and not device.has_double:
-            raise UserError(f"precision: 'double' is not supported by {device.label}")
-        self.lanes = device.lanes(config.precision)
-        self.real = np.float64 if config.precision == "double" else np.float32
-        self.real4 = cl.cltypes.double4 if config.precision == "double" else cl.cltypes.float4
+        self.host = KernelHost(device, config.precision)
+        self.cl = self.host.cl
+        self.lanes, self.real = self.host.lanes, self.host.real
         self.plane = ImagePlane(config.receiver)
         self.media = media if media is not None else Media(config, base_dir)
         self.unit_weight = unit_weight
         self._setup_weights()
         self.setup_seconds = time.perf_counter() - t0
         t1 = time.perf_counter()
-        self.program = device.build("render.cl", self.defines())
+        self.kernel("render")
         self.build_seconds = time.perf_counter() - t1
-        self._kernels = {}
         self._buffers = self._upload()
         self.weights["max_error"] = self._check_weights()
 
@@ -248,9 +228,8 @@ class Renderer:
 
     def defines(self) -> dict:
         c = self.config
-        d = build_defines(c.segments - 2)
-        d.update(FPI_DOUBLE=int(c.precision == "double"), FPI_LANES=self.lanes,
-                 FPI_MIDPOINT=0, FPI_CHUNK=CHUNK, FPI_SEGMENTS=c.segments,
+        d = generator_defines(c.segments, c.precision, c.midpoint, self.lanes)
+        d.update(FPI_SEGMENTS=c.segments,
                  FPI_COSINE=int(c.receiver.integrate == "irradiance"),
                  FPI_UNIT_WEIGHT=int(self.unit_weight),
                  FPI_ARCLENGTH_LOG=int(c.arclength.sampling == "log"),
@@ -259,46 +238,39 @@ class Renderer:
         return d
 
     def _upload(self):
-        cl, ctx = self.cl, self.device.context
-        ro = cl.mem_flags.READ_ONLY | cl.mem_flags.COPY_HOST_PTR
         arrays = self.media.kernel_arrays(self.real)
         limit = self.device.device.max_mem_alloc_size
         if arrays["data"].nbytes > limit:
             raise UserError(f"objects: the VDB grids need {arrays['data'].nbytes / 2**20:.0f} MiB, "
                             f"more than {self.device.label} allocates at once ({limit / 2**20:.0f} MiB)")
-        bufs = {k: cl.Buffer(ctx, ro, hostbuf=np.ascontiguousarray(arrays[k]))
-                for k in ("spheres", "grids", "dims", "data")}
-        bufs["weights"] = cl.Buffer(ctx, ro, hostbuf=np.ascontiguousarray(self.weight_table, np.float32))
+        bufs = {k: self.host.read_only(arrays[k]) for k in ("spheres", "grids", "dims", "data")}
+        bufs["weights"] = self.host.read_only(np.asarray(self.weight_table, np.float32))
         return bufs
 
-    def _vec(self, v, w: float = 0.0):
-        return pack_real4(self.real4, v, w)
+    def media_args(self) -> dict:
+        b, bg = self._buffers, self.config.medium
+        return {"md_sigma_a": bg.sigma_a, "md_sigma_b": bg.sigma_b, "md_spheres": b["spheres"],
+                "md_grids": b["grids"], "md_grid_dims": b["dims"], "md_grid_data": b["data"]}
 
-    def media_args(self):
-        r, b, bg = self.real, self._buffers, self.config.medium
-        return [r(bg.sigma_a), r(bg.sigma_b), b["spheres"], b["grids"], b["dims"], b["data"]]
-
-    def weight_args(self):
-        r = self.real
+    def weight_args(self) -> dict:
         us, ts, ul, tl = self.weight_shape
-        return [self._buffers["weights"], r(us), r(ts), np.int32(ul), np.int32(tl),
-                r(self.table.c0), r(self.table.inv_2eps2)]
+        return {"mw_table": self._buffers["weights"], "mw_u_scale": us, "mw_t_scale": ts,
+                "mw_u_last": ul, "mw_t_last": tl, "mw_c0": self.table.c0,
+                "mw_inv_2eps2": self.table.inv_2eps2}
 
-    def plane_args(self):
+    def plane_args(self) -> dict:
         p = self.plane
-        return [np.uint32(p.columns), self._vec(p.corner), self._vec(p.col_step), self._vec(p.row_step)]
+        return {"columns": p.columns, "corner4": p.corner, "col_step4": p.col_step,
+                "row_step4": p.row_step}
 
-    def scene_args(self):
+    def scene_args(self) -> dict:
         c = self.config
-        return [self._vec(c.emitter.position), self._vec(c.emitter.direction),
-                self._vec(self.plane.normal), self.real(c.arclength.max_factor - 1.0),
-                self.real(self.phase_norm)]
+        return {"emitter4": c.emitter.position, "emitter_dir4": c.emitter.direction,
+                "normal4": self.plane.normal, "span_factor": c.arclength.max_factor - 1.0,
+                "phase_norm": self.phase_norm}
 
-    def kernel(self, name: str):
-        k = self._kernels.get(name)
-        if k is None:
-            k = self._kernels[name] = self.cl.Kernel(self.program, name)
-        return k
+    def kernel(self, name: str, program: str = "render.cl"):
+        return self.host.kernel(program, self.defines(), name)
 
     def _check_weights(self) -> float:
         """The device's joint weights against the exact series on a probe grid over
@@ -322,9 +294,9 @@ class Renderer:
 
     # --- diagnostics (tests) -----------------------------------------------------------
 
-    def _run_small(self, name, items, *args):
+    def _run_small(self, name, items, **args):
         local = 8 if items % 8 == 0 else 1
-        self.kernel(name)(self.device.queue, (items,), (local,), *args).wait()
+        self.kernel(name)(items, local, **args).wait()
 
     def _padded(self, a: np.ndarray) -> tuple[np.ndarray, int]:
         n = a.shape[0]
@@ -335,108 +307,61 @@ class Renderer:
 
     def joint_weights(self, lam, t) -> np.ndarray:
         """log K(λ, t) from the device (media_joint_weights)."""
-        cl, ctx = self.cl, self.device.context
         lam = np.asarray(lam, float).ravel()
         t = np.asarray(t, float).ravel()
         a, n = self._padded(lam)
         b, _ = self._padded(t)
-        ro = cl.mem_flags.READ_ONLY | cl.mem_flags.COPY_HOST_PTR
         out = np.empty(n, self.real)
-        ob = cl.Buffer(ctx, cl.mem_flags.WRITE_ONLY, out.nbytes)
-        self._run_small("media_joint_weights", n // self.lanes, cl.Buffer(ctx, ro, hostbuf=a),
-                        cl.Buffer(ctx, ro, hostbuf=b), *self.weight_args(), ob)
-        cl.enqueue_copy(self.device.queue, out, ob)
+        ob = self.host.buffer(out.nbytes, write_only=True)
+        self._run_small("media_joint_weights", n // self.lanes, **{"lambda": self.host.read_only(a)},
+                        t=self.host.read_only(b), **self.weight_args(), out=ob)
+        self.host.read(out, ob)
         return out[: lam.size].astype(np.float64)
 
     def sigma(self, points) -> tuple[np.ndarray, np.ndarray]:
         """(σ_a, σ_b) at world points from the device (media_sigma)."""
-        cl, ctx = self.cl, self.device.context
         p = np.asarray(points, float).reshape(-1, 3)
         a, n = self._padded(p)
         out = np.empty((n, 2), self.real)
-        ob = cl.Buffer(ctx, cl.mem_flags.WRITE_ONLY, out.nbytes)
-        self._run_small("media_sigma", n // self.lanes,
-                        cl.Buffer(ctx, cl.mem_flags.READ_ONLY | cl.mem_flags.COPY_HOST_PTR,
-                                  hostbuf=np.ascontiguousarray(a)), *self.media_args(), ob)
-        cl.enqueue_copy(self.device.queue, out, ob)
+        ob = self.host.buffer(out.nbytes, write_only=True)
+        self._run_small("media_sigma", n // self.lanes, points=self.host.read_only(a),
+                        **self.media_args(), out=ob)
+        self.host.read(out, ob)
         return out[: p.shape[0], 0].astype(float), out[: p.shape[0], 1].astype(float)
 
     def samples(self, pixel: int, first: int, count: int) -> dict:
         """Every sample's ω, S, S_min and log contribution for samples first..first+count-1
         of `pixel` (first a multiple of the lanes)."""
-        cl = self.cl
         items = -(-count // self.lanes)
         out = np.empty((items * self.lanes, 6), self.real)
-        ob = cl.Buffer(self.device.context, cl.mem_flags.WRITE_ONLY, out.nbytes)
-        seed = self.config.seed
-        self._run_small("render_samples", items, np.uint64(first), np.uint64(pixel),
-                        np.uint32(seed & 0xFFFFFFFF), np.uint32(seed >> 32), *self.plane_args(),
-                        *self.scene_args(), *self.media_args(), *self.weight_args(), ob)
-        cl.enqueue_copy(self.device.queue, out, ob)
+        ob = self.host.buffer(out.nbytes, write_only=True)
+        self._run_small("render_samples", items, first=first, pixel=pixel,
+                        **seed_args(self.config.seed), **self.plane_args(), **self.scene_args(),
+                        **self.media_args(), **self.weight_args(), out=ob)
+        self.host.read(out, ob)
         out = out[:count].astype(np.float64)
         return {"omega": out[:, :3], "s": out[:, 3], "s_min": out[:, 4], "log_contribution": out[:, 5]}
 
     # --- the render --------------------------------------------------------------------
 
     def run(self, progress: Optional[Callable[[int], None]] = None) -> RenderResult:
-        cl, c = self.cl, self.config
+        """One reduction row per pixel: pixel p owns a power-of-two block of work-items,
+        work-item c of it evaluates samples [16c, 16c + 16) of that pixel."""
+        c = self.config
         spp, n_pix = c.paths_per_pixel, self.plane.n_pixels
-        per_pixel = _pow2_at_least(-(-spp // CHUNK))
-        items_log2 = per_pixel.bit_length() - 1
+        per_pixel = pow2_at_least(-(-spp // CHUNK))
         kernel = self.kernel("render")
-        group = min(self.device.work_group_size(kernel, c.work_group_size), per_pixel)
-        total = n_pix * per_pixel
-        target = max(group, _pow2_at_least(-(-c.batch_paths // CHUNK)) if c.batch_paths
-                     else FIRST_LAUNCH_ITEMS)
-        adaptive = c.batch_paths is None
-        seed = c.seed
-        fixed = ([np.uint64(n_pix), np.uint32(items_log2), np.uint64(spp),
-                  np.uint32(seed & 0xFFFFFFFF), np.uint32(seed >> 32)]
-                 + self.plane_args() + self.scene_args() + self.media_args() + self.weight_args())
-        out = cl.Buffer(self.device.context, cl.mem_flags.WRITE_ONLY,
-                        size=8 * logsum.WORDS * max(1, MAX_LAUNCH_ITEMS // group))
-        scratch = cl.LocalMemory(8 * logsum.WORDS * group)
-        records = logsum.empty(n_pix)
-        partial = logsum.PairwiseStream()
-
-        def samples_before(item: int) -> int:
-            pix, rest = divmod(item, per_pixel)
-            if pix >= n_pix:
-                return n_pix * spp
-            return pix * spp + min(spp, rest * CHUNK)
-
-        start, kernel_ns, pos = time.perf_counter(), 0, 0
-        while pos < total:
-            align = pos & -pos if pos else MAX_LAUNCH_ITEMS
-            size = max(group, min(target, align, _pow2_at_least(total - pos), MAX_LAUNCH_ITEMS))
-            t0 = time.perf_counter()
-            evt = kernel(self.device.queue, (size,), (group,), np.uint64(pos), *fixed, out, scratch)
-            groups = np.empty((size // group, logsum.WORDS))
-            cl.enqueue_copy(self.device.queue, groups, out, wait_for=[evt])
-            kernel_ns += evt.profile.end - evt.profile.start
-            if size >= per_pixel:
-                first = pos // per_pixel
-                rows = tree_reduce_rows(groups.reshape(size // per_pixel, per_pixel // group, logsum.WORDS))
-                keep = min(rows.shape[0], n_pix - first)
-                records[first:first + keep] = rows[:keep]
-            else:
-                partial.push(logsum.tree_reduce(groups), int(math.log2(size)))
-                if (pos + size) % per_pixel == 0:
-                    records[pos // per_pixel] = partial.total()
-                    partial = logsum.PairwiseStream()
-            if progress:
-                progress(samples_before(pos + size) - samples_before(pos))
-            pos += size
-            took = time.perf_counter() - t0
-            if adaptive:
-                if took < LAUNCH_SECONDS[0] and target < MAX_LAUNCH_ITEMS:
-                    target *= 2
-                elif took > LAUNCH_SECONDS[1] and target > group:
-                    target //= 2
+        group = min(self.host.work_group(kernel, c.work_group_size), per_pixel)
+        args = {"n_pixels": n_pix, "items_log2": per_pixel.bit_length() - 1, "spp": spp,
+                **seed_args(c.seed), **self.plane_args(), **self.scene_args(),
+                **self.media_args(), **self.weight_args()}
+        run = reduce_rows(self.host, kernel, args, rows=n_pix, row_items=per_pixel, row_samples=spp,
+                          group=group, size=first_launch_items(c.batch_paths, group),
+                          progress=progress)
         seconds = {"setup": self.setup_seconds, "build": self.build_seconds,
-                   "render": time.perf_counter() - start, "kernel": kernel_ns * 1e-9}
-        est = PixelEstimates.from_records(records, (self.plane.rows, self.plane.columns))
-        return RenderResult(c, records, est, self.device.label, seconds, dict(self.weights))
+                   "render": run.seconds, "kernel": run.kernel_seconds}
+        est = PixelEstimates.from_records(run.records, (self.plane.rows, self.plane.columns))
+        return RenderResult(c, run.records, est, self.device.label, seconds, dict(self.weights))
 
 
 @dataclass

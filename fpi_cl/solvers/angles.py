@@ -14,15 +14,10 @@ reproducibility and reporting are GenerationSolver's; only the program differs.
 """
 from __future__ import annotations
 
-from fpi_cl.solvers.generation import GenerationSolver, kernel_defines
-
-from fpi_cl.model.weights import WeightSetup
+from fpi_cl.solvers.generation import GenerationSolver
 
 
 class AngleIntegrationSolver(GenerationSolver):
     """Runs the angle-integration `generate` kernel for one config on one device."""
 
     PROGRAM = "angles.cl"
-
-    def program(self, ws: WeightSetup):
-        return self.device.build(self.PROGRAM, {**kernel_defines(self.config, self.lanes), **ws.defines})

@@ -34,7 +34,8 @@ from fpi_cl.analytic.random_flight import log_normaliser
 from fpi_cl.config.solve import Chain, SolveConfig
 from fpi_cl.errors import UserError
 from fpi_cl.model.geometry import BoundaryCondition
-from fpi_cl.solvers.generation import LAUNCH_SECONDS, KernelHost, kernel_defines
+from fpi_cl.device.host import AdaptiveSize
+from fpi_cl.solvers.generation import SolverHost
 from fpi_cl.solvers.result import Result, infeasible_result
 from fpi_cl.model.weights import WeightSetup, weight_setup
 
@@ -43,6 +44,7 @@ MAX_SEGMENTS = 4096                # the block index is exact in float up to her
 REFRESH_WITHOUT_REPROJECTION = 64  # log W recomputed from the geometry this often anyway
 STATE_BYTES = 256 << 20            # chains held on the device at once (more run in groups)
 FIRST_LAUNCH_MOVES = 16
+MAX_LAUNCH_MOVES = 1 << 24
 EMPTY_E = logsum.EMPTY_E
 
 
@@ -103,31 +105,25 @@ class ChainSet:
         self.pad = self.items * lanes
         self.n_free = bc.n_free
         real = solver.real
-        ctx = solver.device.context
-        flags = cl.mem_flags.READ_WRITE
-        self.state = cl.Buffer(ctx, flags, size=self.pad * self.n_free * 3 * np.dtype(real).itemsize)
-        self.log_weight = cl.Buffer(ctx, flags, size=self.pad * np.dtype(real).itemsize)
-        self.records_buf = cl.Buffer(ctx, flags, size=self.pad * logsum.WORDS * 8)
-        self.ok_buf = cl.Buffer(ctx, flags, size=self.pad * 4)
+        host = solver.host
+        self.state = host.buffer(self.pad * self.n_free * 3 * np.dtype(real).itemsize)
+        self.log_weight = host.buffer(self.pad * np.dtype(real).itemsize)
+        self.records_buf = host.buffer(self.pad * logsum.WORDS * 8)
+        self.ok_buf = host.buffer(self.pad * 4)
         self.weight_args = solver.weight_args(ws)
         self.moves_done = 0
         self._ok = None
 
-    def _key(self):
-        return [np.uint32(self.seed & 0xFFFFFFFF), np.uint32(self.seed >> 32)]
-
-    def _launch(self, name, *args):
+    def _launch(self, name, **args):
         k = self.solver.kernel(self.ws, name)
         local = self.solver.local_size
         items = -(-self.items // local) * local     # kernels return early past the chains
-        return k(self.solver.device.queue, (items,), (local,), *args)
+        return k(items, local, chains_pad=self.pad, **self.weight_args, state=self.state,
+                 log_weight=self.log_weight, records=self.records_buf, **args)
 
     def seed_chains(self) -> None:
-        s, bc = self.solver, self.bc
-        self._launch("perturb_seed", np.uint64(self.first_chain), np.uint64(self.pad), *self._key(),
-                     s.vec(bc.q, bc.slack), s.vec(bc.source_direction), s.vec(bc.receiver_direction),
-                     *self.weight_args, self.state, self.log_weight, self.records_buf,
-                     self.ok_buf).wait()
+        self._launch("perturb_seed", first_chain=self.first_chain,
+                     **self.solver.bc_args(self.bc, self.seed), seed_ok=self.ok_buf).wait()
         self.moves_done = 0
         self._ok = None
 
@@ -142,9 +138,8 @@ class ChainSet:
         lanes = s.lanes
         host = full.reshape(self.items, lanes, self.n_free, 3).transpose(0, 2, 3, 1)
         self.cl.enqueue_copy(s.device.queue, self.state, np.ascontiguousarray(host, dtype=s.real))
-        self._launch("perturb_weigh", np.uint64(self.pad), s.vec(bc.source_direction),
-                     s.vec(bc.receiver_direction), *self.weight_args, self.state,
-                     self.log_weight, self.records_buf).wait()
+        self._launch("perturb_weigh", omega_s4=bc.source_direction,
+                     omega_r4=bc.receiver_direction).wait()
         self.cl.enqueue_copy(s.device.queue, self.ok_buf, np.ones(self.pad, np.int32))
         self.moves_done = 0
         self._ok = None
@@ -160,14 +155,12 @@ class ChainSet:
         recorded = _recorded_between(first, first + moves, plan)
         trace_buf = None
         if trace and recorded:
-            trace_buf = cl.Buffer(s.device.context, cl.mem_flags.WRITE_ONLY, size=recorded * self.pad * 4)
-        evt = self._launch("perturb_run", np.uint64(self.first_chain), np.uint64(self.pad),
-                           np.uint64(first), np.uint32(moves), np.uint64(plan.burn_in),
-                           np.uint32(plan.thinning), np.uint64(plan.record_end),
-                           np.uint32(plan.reproject_every), np.uint32(plan.refresh_every),
-                           s.real(beta), *self._key(), s.vec(bc.q, bc.slack), s.vec(bc.source_direction),
-                           s.vec(bc.receiver_direction), *self.weight_args, self.state,
-                           self.log_weight, self.records_buf, trace_buf)
+            trace_buf = s.host.buffer(recorded * self.pad * 4, write_only=True)
+        evt = self._launch("perturb_run", first_chain=self.first_chain, first_move=first,
+                           moves=moves, burn_in=plan.burn_in, thinning=plan.thinning,
+                           record_end=plan.record_end, reproject_every=plan.reproject_every,
+                           refresh_every=plan.refresh_every, beta=beta,
+                           **s.bc_args(bc, self.seed), trace=trace_buf)
         evt.wait()
         s.kernel_ns += evt.profile.end - evt.profile.start
         self.moves_done += moves
@@ -252,18 +245,19 @@ def reduce_chains(records: np.ndarray, seed_ok: np.ndarray, states_per_chain: in
                          log_normaliser_value / math.log(10), int(np.size(seed_ok) - n_chains))
 
 
-class PerturbationSolver(KernelHost):
+class PerturbationSolver(SolverHost):
     """Runs crankshaft chains for one config on one device. `lanes` overrides the
     device's lane count (tests: the one-lane build is the GPUs')."""
 
+    PROGRAM = "perturb.cl"
+
     def __init__(self, config: SolveConfig, device, lanes: Optional[int] = None):
-        super().__init__(config, device)
+        super().__init__(config, device, lanes)
         cl = self.cl
         if config.segments > MAX_SEGMENTS:
             raise UserError(f"segments: at most {MAX_SEGMENTS} for solver: perturbation "
                             f"(got {config.segments})")
         self.chain = config.chain or Chain()
-        self.lanes = lanes or device.lanes(config.precision)
         # One fixed work-group size, so PoCL compiles one launch specialisation: one chain
         # group per work-item on CPUs (the cores share out the groups), 64 on GPUs.
         self.local_size = 64 if device.device.type & cl.device_type.GPU else 1
@@ -272,10 +266,6 @@ class PerturbationSolver(KernelHost):
         self.max_chains_per_set = None    # chains on the device at once; None from memory
 
     # --- kernels and arguments --------------------------------------------------------
-
-    def program(self, ws: WeightSetup):
-        defines = {**kernel_defines(self.config, self.lanes), **ws.defines}
-        return self.device.build("perturb.cl", defines)
 
     def chain_set(self, bc: BoundaryCondition, first_chain: int, count: int, seed: int,
                   ws: Optional[WeightSetup] = None) -> ChainSet:
@@ -294,10 +284,11 @@ class PerturbationSolver(KernelHost):
 
     def run_set(self, cs: ChainSet, plan: ChainPlan, progress=None, on_launch=None) -> None:
         """All moves of a seeded chain set, in launches of adaptive size."""
-        moves = self.launch_moves or FIRST_LAUNCH_MOVES
+        moves = AdaptiveSize(self.launch_moves or FIRST_LAUNCH_MOVES, 2, MAX_LAUNCH_MOVES,
+                             adaptive=self.launch_moves is None)
         total = plan.moves_per_chain
         while cs.moves_done < total:
-            step = min(moves, total - cs.moves_done)
+            step = min(moves.value, total - cs.moves_done)
             t0 = time.perf_counter()
             cs.advance(step, plan)
             took = time.perf_counter() - t0
@@ -305,11 +296,7 @@ class PerturbationSolver(KernelHost):
                 progress(cs.count * step)
             if on_launch:
                 on_launch(cs)
-            if self.launch_moves is None:
-                if took < LAUNCH_SECONDS[0] and moves < (1 << 24):
-                    moves *= 2
-                elif took > LAUNCH_SECONDS[1] and moves > 2:
-                    moves = max(2, moves // 2)
+            moves.update(took)
 
     # --- a solve ------------------------------------------------------------------------
 

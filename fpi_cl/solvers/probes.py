@@ -6,7 +6,7 @@ import numpy as np
 
 from fpi_cl.model.geometry import BoundaryCondition
 from fpi_cl.model.weights import weight_setup
-from fpi_cl.solvers.generation import GenerationSolver
+from fpi_cl.solvers.generation import GenerationSolver, seed_args
 
 
 class Probe:
@@ -18,26 +18,25 @@ class Probe:
         self.ws = weight_setup(solver.config, bc)
         self.cl = solver.cl
 
-    def _run(self, name, items, *args):
+    def _run(self, name, items, **args):
         # Small explicit work-groups: left to choose, PoCL may take hundreds of work-items
         # per group, each with a whole path in private memory.
         k = self.solver.kernel(self.ws, name)
         local = 8 if items % 8 == 0 else 1
-        k(self.solver.device.queue, (items,), (local,), *args).wait()
+        k(items, local, **args).wait()
 
     def _buf(self, nbytes):
-        return self.cl.Buffer(self.solver.device.context, self.cl.mem_flags.READ_WRITE, size=max(nbytes, 4))
+        return self.solver.host.buffer(nbytes)
 
     def philox_blocks(self, words: np.ndarray, key_lo: int, key_hi: int) -> np.ndarray:
         """words: (items, 4) counter words; lane l of item i uses word 0 + l. Returns
         (items * lanes, 4) outputs."""
         cl, lanes = self.cl, self.solver.lanes
         words = np.ascontiguousarray(words, dtype=np.uint32)
-        inp = cl.Buffer(self.solver.device.context, cl.mem_flags.READ_ONLY | cl.mem_flags.COPY_HOST_PTR,
-                        hostbuf=words)
+        inp = self.solver.host.read_only(words)
         out = np.empty((words.shape[0] * lanes, 4), np.uint32)
         buf = self._buf(out.nbytes)
-        self._run("philox_blocks", words.shape[0], inp, np.uint32(key_lo), np.uint32(key_hi), buf)
+        self._run("philox_blocks", words.shape[0], words=inp, key_lo=key_lo, key_hi=key_hi, out=buf)
         cl.enqueue_copy(self.solver.device.queue, out, buf)
         return out
 
@@ -46,8 +45,8 @@ class Probe:
         items = -(-count_paths // lanes)
         out = np.empty((items * lanes, per_path), self.solver.real)
         buf = self._buf(out.nbytes)
-        self._run("path_uniforms", items, np.uint64(first), np.uint32(seed & 0xFFFFFFFF),
-                  np.uint32(seed >> 32), np.uint32(stream), np.uint32(per_path), buf)
+        self._run("path_uniforms", items, first_path=first, **seed_args(seed), stream=stream,
+                  count=per_path, out=buf)
         cl.enqueue_copy(self.solver.device.queue, out, buf)
         return out[:count_paths]
 
@@ -62,8 +61,9 @@ class Probe:
         lf, lw = np.empty(padded, s.real), np.empty(padded, s.real)
         valid = np.empty(padded, np.int32)
         bufs = [self._buf(a.nbytes) for a in (steps, lf, lw, valid)]
-        self._run("dump_paths", items, np.uint64(first), np.uint64(padded),
-                  *s.bc_args(self.bc, seed), *s.weight_args(self.ws), *bufs)
+        self._run("dump_paths", items, first_path=first, n_paths=padded, **s.bc_args(self.bc, seed, 0),
+                  **s.weight_args(self.ws), steps=bufs[0], log_factors=bufs[1], log_weights=bufs[2],
+                  valid_out=bufs[3])
         for a, b in zip((steps, lf, lw, valid), bufs):
             cl.enqueue_copy(s.device.queue, a, b)
         steps = steps[:count].astype(np.float64)

@@ -79,7 +79,7 @@ def device_log_joint(solver, ws, t):
     out = np.empty(padded, solver.real)
     out_buf = cl.Buffer(ctx, mf.WRITE_ONLY, out.nbytes)
     kernel = solver.kernel(ws, "joint_weights")
-    kernel(queue, (padded // lanes,), None, np.uint64(count), t_buf, *solver.weight_args(ws), out_buf)
+    kernel(padded // lanes, None, count=count, t_in=t_buf, **solver.weight_args(ws), out=out_buf)
     cl.enqueue_copy(queue, out, out_buf).wait()
     return out[:count].astype(np.float64), t_host[:count].astype(np.float64)
 
