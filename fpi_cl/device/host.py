@@ -153,14 +153,6 @@ def first_launch_items(batch_paths: Optional[int], group: int) -> AdaptiveSize:
     return AdaptiveSize(FIRST_LAUNCH_ITEMS, group, MAX_LAUNCH_ITEMS)
 
 
-def tree_reduce_rows(recs: np.ndarray) -> np.ndarray:
-    """(rows, 2^k, WORDS) -> (rows, WORDS) along the canonical pairwise tree."""
-    r = recs
-    while r.shape[1] > 1:
-        r = records.merge(r[:, 0::2], r[:, 1::2])
-    return r[:, 0]
-
-
 @dataclass
 class Reduction:
     records: np.ndarray     # (rows, WORDS)
@@ -205,7 +197,7 @@ def reduce_rows(host: KernelHost, kernel: NamedKernel, args: dict, *, rows: int,
         kernel_ns += evt.profile.end - evt.profile.start
         if n >= row_items:
             first = pos // row_items
-            whole = tree_reduce_rows(groups.reshape(n // row_items, row_items // group, records.WORDS))
+            whole = records.tree_reduce_rows(groups.reshape(n // row_items, row_items // group, records.WORDS))
             keep = min(whole.shape[0], rows - first)
             result[first:first + keep] = whole[:keep]
         else:

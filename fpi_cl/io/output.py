@@ -17,7 +17,6 @@ from fpi_cl.errors import UserError
 KEYS = ("arclength", "receiver_angle_deg", "value", "log10", "rel_stderr", "ess", "paths",
         "valid_fraction", "feasible", "seconds", "warning", "paths_per_second")
 
-ESS_TRUSTED = 100           # below this the sample standard error is not reliable (docs/method.md §4)
 MARK = "*"
 TABLE_WIDTH = 120           # tables wider than this are split into blocks of columns
 

@@ -30,14 +30,13 @@ from dataclasses import dataclass
 from functools import lru_cache
 
 import numpy as np
-from scipy.special import gammaln, logsumexp
+from scipy.special import logsumexp
 
-from fpi_cl.model.weights import T_MAX, narrow_c0, phase_norm
+from fpi_cl.model.weights import T_MAX, log_term_coefficients, narrow_c0, phase_norm, series_window
 
 TABLE_TOLERANCE = 2e-6     # max |log K_table - log K_series| (relative error of W_S)
 LAMBDA_CEILING = 1e4       # largest λ a table covers (a joint in σ_b Δs ~ 7000)
 MAX_TABLE_NODES = 1 << 21  # 8 MiB of float32
-POISSON_WIDTH = 15.0       # terms kept: λ ± 15 sqrt(λ) (+ 40); the rest is < e^-100 of the sum
 
 
 def log_expm1(lam):
@@ -47,18 +46,10 @@ def log_expm1(lam):
         return lam + np.log(-np.expm1(-lam))
 
 
-def _k_window(lam: float) -> np.ndarray:
-    spread = POISSON_WIDTH * math.sqrt(lam + 1.0) + 40.0
-    lo = max(1, int(lam - spread))
-    return np.arange(lo, int(lam + spread) + 1, dtype=np.float64)
-
-
 def log_broad_exact(lam: float, t, mu: float, eps: float) -> np.ndarray:
     """log Σ_{k≥1} λ^k/k! g_k(t) for one λ > 0 (terms in the Poisson window only)."""
     t = np.asarray(t, dtype=np.float64)
-    k = _k_window(lam)
-    a = eps * eps + k * mu
-    coef = k * math.log(lam) - gammaln(k + 1.0) - 1.5 * np.log(2.0 * math.pi * a)
+    coef, a = log_term_coefficients(series_window(lam, 1, trim_low=True), lam, mu, eps)
     return logsumexp(coef[None, :] - t.reshape(-1, 1) / (2.0 * a[None, :]), axis=1).reshape(t.shape)
 
 
@@ -194,3 +185,43 @@ def build_media_weight_table(mu: float, eps: float, lambda_max: float,
         raise ValueError(f"λ = σ_b Δs N_p up to {lambda_max:.3g} exceeds {LAMBDA_CEILING:g}")
     u_hi = float(math.ceil(math.log1p(max(lambda_max, 0.0)) + 1e-9))
     return _build(float(mu), float(eps), max(u_hi, 1.0), float(tolerance))
+
+
+SERIES_MAX_TERMS = 4000    # the kernel's series fallback sums at most this many terms
+
+
+@dataclass(frozen=True)
+class MediaWeightFit:
+    """What a render's kernels read for joints whose λ varies: the (u, t) table, or, where
+    the table cannot follow h (phase functions too narrow), the series' per-k constants
+    (log(1/k! (2π a_k)^{-3/2}), 1/(2 a_k)) for k = 1..series_terms."""
+    table: MediaWeightTable
+    series_terms: int            # 0: the table is used
+    values: np.ndarray           # float32, as the kernel reads it
+    shape: tuple                 # (u_scale, t_scale, u_last, t_last); zeros for the series
+    lambda_max: float
+
+    def summary(self) -> dict:
+        series = bool(self.series_terms)
+        return {"method": "series" if series else "table",
+                "series_terms": self.series_terms or None,
+                "table_nodes": None if series else list(self.table.values.shape),
+                "table_error": None if series else self.table.max_error,
+                "rejected_table_error": self.table.max_error if series else None,
+                "lambda_max": self.lambda_max}
+
+
+def build_media_weight_fit(mu: float, eps: float, lambda_max: float) -> MediaWeightFit:
+    """The table where it meets TABLE_TOLERANCE, else the series (ValueError when the series
+    would need more than SERIES_MAX_TERMS terms)."""
+    table = build_media_weight_table(mu, eps, lambda_max)
+    if table.max_error <= TABLE_TOLERANCE:
+        return MediaWeightFit(table, 0, table.values.ravel(),
+                              (table.u_scale, table.t_scale, table.u_last, table.t_last), lambda_max)
+    k = series_window(lambda_max, 1)
+    if k.size > SERIES_MAX_TERMS:
+        raise ValueError(f"μ = {mu:g} is too narrow for the weight table and λ up to "
+                         f"{lambda_max:.3g} too large for the series")
+    coef, a = log_term_coefficients(k, None, mu, eps)
+    values = np.stack([coef, 1.0 / (2.0 * a)], axis=1).astype(np.float32).ravel()
+    return MediaWeightFit(table, int(k.size), values, (0.0, 0.0, 0, 0), lambda_max)

@@ -1,4 +1,5 @@
-"""Host side of the log-space reduction (docs/method.md §4), mirroring kernels/reduce.clh.
+"""Log-space records on the host (docs/method.md §4), mirroring the kernels' records.clh:
+one module for merges, the canonical tree and estimates, used by solves, renders and chains.
 
 Records are rows (E, s, s2, n, n_valid, n_bad) with E an integer base-2 scale. Merging
 rescales by exact powers of two, so the host continues the device's canonical pairwise
@@ -122,6 +123,51 @@ class PairwiseStream:
         return acc
 
 
+def tree_reduce_rows(recs: np.ndarray) -> np.ndarray:
+    """(rows, 2^k, WORDS) -> (rows, WORDS): each row along the canonical pairwise tree."""
+    r = np.asarray(recs, dtype=np.float64)
+    while r.shape[1] > 1:
+        r = merge(r[:, 0::2], r[:, 1::2])
+    return r[:, 0]
+
+
+def spread(s, s2, n):
+    """(relative standard error of the mean, effective sample size) of weight sums s, s2
+    over n samples, element-wise: NaN where undefined (no weight, or one sample)."""
+    s, s2, n = (np.asarray(x, dtype=np.float64) for x in (s, s2, n))
+    pos = s > 0.0
+    with np.errstate(divide="ignore", invalid="ignore"):
+        rel = np.where(pos & (n > 1), np.sqrt(np.maximum(n * s2 / (s * s) - 1.0, 0.0)
+                                              / np.maximum(n - 1.0, 1.0)), np.nan)
+        ess = np.where(pos, s * s / np.where(pos, s2, 1.0), 0.0)
+    return rel, ess
+
+
+@dataclass
+class Estimates:
+    """Estimates of many records at once (the pixels of a render), in float64: log10 of
+    the mean (-inf where it is 0), its relative standard error, ESS, valid fraction."""
+    log10: np.ndarray
+    rel_stderr: np.ndarray
+    ess: np.ndarray
+    valid_fraction: np.ndarray
+    bad: int
+
+    @classmethod
+    def from_records(cls, recs: np.ndarray, shape=None) -> "Estimates":
+        recs = np.asarray(recs, dtype=np.float64).reshape(-1, WORDS)
+        e, s, s2, n, n_valid, n_bad = (recs[:, k] for k in range(WORDS))
+        pos = s > 0.0
+        with np.errstate(divide="ignore", invalid="ignore"):
+            lg = np.where(pos, np.log10(np.where(pos, s, 1.0)) + e * math.log10(2.0)
+                          - np.log10(np.maximum(n, 1.0)), -np.inf)
+            vf = np.where(n > 0, n_valid / np.maximum(n, 1.0), 0.0)
+        rel, ess = spread(s, s2, n)
+        shape = shape or (recs.shape[0],)
+        return cls(lg.reshape(shape), rel.reshape(shape), ess.reshape(shape), vf.reshape(shape),
+                   int(n_bad.sum()))
+
+
 @dataclass(frozen=True)
 class Estimate:
     value: str                 # decimal mantissa and exponent, e.g. "2.0513e+124"
@@ -168,9 +214,10 @@ def estimate(record: np.ndarray, log_scale: float = 0.0, per_valid: bool = False
     with mpmath.workdps(40):
         lg = (mpmath.log10(mpmath.mpf(s)) + mpmath.mpf(e) * mpmath.log10(2)
               + mpmath.mpf(log_scale) / mpmath.log(10) - mpmath.log10(denom))
-    ess = s * s / s2
+    rel_a, ess_a = spread(s, s2, denom)
+    ess = float(ess_a)
     if denom > 1:
-        rel = math.sqrt(max(denom * s2 / (s * s) - 1.0, 0.0) / (denom - 1.0))
+        rel = float(rel_a)
     else:
         rel = None
         warnings.append("one sample: no standard error")

@@ -34,17 +34,34 @@ def series_lambda(sigma_b: float, ds: float, mu: float) -> float:
     return sigma_b * ds * phase_norm(mu)
 
 
-def _series_terms(lam: float) -> int:
-    return int(lam + 15.0 * math.sqrt(lam + 1.0) + 40.0)
+POISSON_WIDTH = 15.0  # terms kept: up to λ + 15 sqrt(λ + 1) + 40; the rest is < e^-100 of the sum
+
+
+def series_window(lam: float, first: int = 0, trim_low: bool = False) -> np.ndarray:
+    """Term indices k of the Poisson–Gaussian series worth summing at λ (float64): from
+    `first` (or, with trim_low, from the Poisson window's low end) to λ + 15 sqrt(λ+1) + 40."""
+    spread = POISSON_WIDTH * math.sqrt(lam + 1.0) + 40.0
+    lo = max(first, int(lam - spread)) if trim_low else first
+    return np.arange(lo, int(lam + spread) + 1, dtype=np.float64)
+
+
+def log_term_coefficients(k: np.ndarray, lam: float, mu: float, eps: float):
+    """(log(λ^k / k! (2π a_k)^{-3/2}), a_k) for term indices k, a_k = ε² + k μ: the one
+    place the series terms are written (solves, media tables, the kernels' series).
+    lam = None leaves out λ^k (the kernel multiplies it in per joint)."""
+    a = eps * eps + k * mu
+    if lam is None:
+        k_log_lam = 0.0
+    else:
+        with np.errstate(divide="ignore"):
+            log_lam = math.log(lam) if lam > 0 else -math.inf
+        with np.errstate(invalid="ignore"):   # 0 * log 0 at k = 0 when λ = 0, discarded
+            k_log_lam = np.where(k > 0, k * log_lam, 0.0)
+    return k_log_lam - gammaln(k + 1.0) - 1.5 * np.log(2.0 * np.pi * a), a
 
 
 def _log_terms(t: np.ndarray, lam: float, mu: float, eps: float, first: int) -> np.ndarray:
-    k = np.arange(first, _series_terms(lam) + 1, dtype=np.float64)
-    a = eps * eps + k * mu
-    with np.errstate(divide="ignore"):
-        log_lam = math.log(lam) if lam > 0 else -math.inf
-    with np.errstate(invalid="ignore"):   # 0 * log 0 at k = 0 when λ = 0, discarded
-        coef = np.where(k > 0, k * log_lam, 0.0) - gammaln(k + 1.0) - 1.5 * np.log(2.0 * np.pi * a)
+    coef, a = log_term_coefficients(series_window(lam, first), lam, mu, eps)
     return coef[None, :] - np.asarray(t, dtype=np.float64).reshape(-1, 1) / (2.0 * a[None, :])
 
 

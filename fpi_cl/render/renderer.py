@@ -26,42 +26,20 @@ from fpi_cl.device.host import KernelHost, first_launch_items, reduce_rows
 from fpi_cl.errors import Interrupted, UserError
 from fpi_cl.model import records as logsum
 from fpi_cl.model.media import Media
-from fpi_cl.model.media_weights import LAMBDA_CEILING, TABLE_TOLERANCE, build_media_weight_table
+from fpi_cl.model.media_weights import LAMBDA_CEILING, build_media_weight_fit
 from fpi_cl.model.records import CHUNK, pow2_at_least
 from fpi_cl.model.weights import log_joint_series, phase_norm
 from fpi_cl.solvers.generation import generator_defines, seed_args
 
 WEIGHT_ERROR_LIMIT = 1e-5   # docs/method.md §3: relative error of W_S
-SERIES_MAX_TERMS = 4000
 ESS_QUANTILES = (0.0, 0.01, 0.1, 0.5, 0.9, 1.0)
 PHILOX_LAYOUT = ("key = seed; counter = (sample index, 0, draw block, stream = pixel index); "
                  "pixels row-major from the top-left; a path draws u_theta, u_phi, u_S, then "
                  "the generator's uniforms")
 
 
-@dataclass
-class PixelEstimates:
-    """Per-pixel estimates from records (rows, columns): the arithmetic of
-    logsum.estimate, vectorised."""
-    log10: np.ndarray           # -inf where the value is 0
-    rel_stderr: np.ndarray      # NaN where undefined (value 0, or one sample)
-    ess: np.ndarray
-    valid_fraction: np.ndarray
-    bad: int
-
-    @classmethod
-    def from_records(cls, records: np.ndarray, shape) -> "PixelEstimates":
-        e, s, s2, n, n_valid, n_bad = (records[:, k] for k in range(6))
-        pos = s > 0.0
-        with np.errstate(divide="ignore", invalid="ignore"):
-            lg = np.where(pos, np.log10(np.where(pos, s, 1.0)) + e * math.log10(2.0)
-                          - np.log10(np.maximum(n, 1.0)), -np.inf)
-            rel = np.where(pos & (n > 1), np.sqrt(np.maximum(n * s2 / (s * s) - 1.0, 0.0)
-                                                  / np.maximum(n - 1.0, 1.0)), np.nan)
-            ess = np.where(pos, s * s / np.where(pos, s2, 1.0), 0.0)
-            vf = np.where(n > 0, n_valid / np.maximum(n, 1.0), 0.0)
-        return cls(lg.reshape(shape), rel.reshape(shape), ess.reshape(shape), vf.reshape(shape),
-                   int(n_bad.sum()))
+# Per-pixel estimates: the records module's vectorised estimates.
+PixelEstimates = logsum.Estimates
 
 
 @dataclass
@@ -195,36 +173,15 @@ class Renderer:
             raise UserError(f"objects: σ_b up to {self.media.sigma_b_max():.3g} with Δs up to "
                             f"{ds_max:.3g} gives λ = σ_b Δs N_p up to {lam_max:.3g}, more than "
                             f"{LAMBDA_CEILING:g}: use more segments")
-        table = build_media_weight_table(m.mu, m.epsilon, lam_max)
-        self.series_terms = 0
-        if table.max_error > TABLE_TOLERANCE:
-            # The table cannot follow h for this phase function: sum the series instead.
-            terms = int(lam_max + 15.0 * math.sqrt(lam_max + 1.0) + 40.0)
-            if terms > SERIES_MAX_TERMS:
-                raise UserError(f"medium: μ = {m.mu:g} is too narrow for the weight table and λ up "
-                                f"to {lam_max:.3g} too large for the series")
-            self.series_terms = terms
-            k = np.arange(1, terms + 1, dtype=np.float64)
-            a = m.epsilon ** 2 + k * m.mu
-            from scipy.special import gammaln
-            coef = -gammaln(k + 1.0) - 1.5 * np.log(2.0 * math.pi * a)
-            self.weight_table = np.stack([coef, 1.0 / (2.0 * a)], axis=1).astype(np.float32).ravel()
-            self.weight_shape = (0.0, 0.0, 0, 0)
-        else:
-            self.weight_table = table.values.ravel()
-            self.weight_shape = (table.u_scale, table.t_scale, table.u_last, table.t_last)
-        self.table = table
+        try:
+            fit = build_media_weight_fit(m.mu, m.epsilon, lam_max)
+        except ValueError as err:
+            raise UserError(f"medium: {err}") from None
+        self.series_terms = fit.series_terms
+        self.weight_table, self.weight_shape = fit.values, fit.shape
+        self.table = fit.table
         self.lambda_max = lam_max
-        self.weights = {
-            "method": "series" if self.series_terms else "table",
-            "series_terms": self.series_terms or None,
-            "table_nodes": None if self.series_terms else list(table.values.shape),
-            "table_error": None if self.series_terms else table.max_error,
-            "rejected_table_error": table.max_error if self.series_terms else None,
-            "lambda_max": lam_max,
-            "ds_max": ds_max,
-            "mu": m.mu, "epsilon": m.epsilon,
-        }
+        self.weights = {**fit.summary(), "ds_max": ds_max, "mu": m.mu, "epsilon": m.epsilon}
 
     def defines(self) -> dict:
         c = self.config
@@ -294,9 +251,11 @@ class Renderer:
 
     # --- diagnostics (tests) -----------------------------------------------------------
 
-    def _run_small(self, name, items, **args):
+    def _run_small(self, program, name, items, **args):
+        # Diagnostic kernels are programs of their own (kernels/diagnostics/), built with
+        # the render's options: the same medium, weights and generator as `render`.
         local = 8 if items % 8 == 0 else 1
-        self.kernel(name)(items, local, **args).wait()
+        self.kernel(name, f"diagnostics/{program}")(items, local, **args).wait()
 
     def _padded(self, a: np.ndarray) -> tuple[np.ndarray, int]:
         n = a.shape[0]
@@ -313,8 +272,9 @@ class Renderer:
         b, _ = self._padded(t)
         out = np.empty(n, self.real)
         ob = self.host.buffer(out.nbytes, write_only=True)
-        self._run_small("media_joint_weights", n // self.lanes, **{"lambda": self.host.read_only(a)},
-                        t=self.host.read_only(b), **self.weight_args(), out=ob)
+        self._run_small("media_probes.cl", "media_joint_weights", n // self.lanes,
+                        **{"lambda": self.host.read_only(a)}, t=self.host.read_only(b),
+                        **self.weight_args(), out=ob)
         self.host.read(out, ob)
         return out[: lam.size].astype(np.float64)
 
@@ -324,8 +284,8 @@ class Renderer:
         a, n = self._padded(p)
         out = np.empty((n, 2), self.real)
         ob = self.host.buffer(out.nbytes, write_only=True)
-        self._run_small("media_sigma", n // self.lanes, points=self.host.read_only(a),
-                        **self.media_args(), out=ob)
+        self._run_small("media_probes.cl", "media_sigma", n // self.lanes,
+                        points=self.host.read_only(a), **self.media_args(), out=ob)
         self.host.read(out, ob)
         return out[: p.shape[0], 0].astype(float), out[: p.shape[0], 1].astype(float)
 
@@ -335,7 +295,7 @@ class Renderer:
         items = -(-count // self.lanes)
         out = np.empty((items * self.lanes, 6), self.real)
         ob = self.host.buffer(out.nbytes, write_only=True)
-        self._run_small("render_samples", items, first=first, pixel=pixel,
+        self._run_small("render_probes.cl", "render_samples", items, first=first, pixel=pixel,
                         **seed_args(self.config.seed), **self.plane_args(), **self.scene_args(),
                         **self.media_args(), **self.weight_args(), out=ob)
         self.host.read(out, ob)

@@ -45,7 +45,6 @@ REFRESH_WITHOUT_REPROJECTION = 64  # log W recomputed from the geometry this oft
 STATE_BYTES = 256 << 20            # chains held on the device at once (more run in groups)
 FIRST_LAUNCH_MOVES = 16
 MAX_LAUNCH_MOVES = 1 << 24
-EMPTY_E = logsum.EMPTY_E
 
 
 @dataclass(frozen=True)
