@@ -19,6 +19,8 @@ import numpy as np
 from numpy.polynomial import chebyshev
 from scipy.special import gammaln, logsumexp
 
+from fpi_cl.model.frame import dot
+
 # Accuracy the kernel's table must meet, in log W per joint (relative error of W_S).
 TABLE_TOLERANCE = 2e-6
 TABLE_EMPTY = -1e30  # log broad where broad = 0 (σ_b = 0); finite so interpolation stays finite
@@ -202,3 +204,25 @@ def weight_setup(config: SolveConfig, bc: BoundaryCondition) -> WeightSetup:
     elif config.weight == "fpi-sw":
         alpha = sw_alpha(m.sigma_b, m.mu, ds)
     return WeightSetup(table, t_scale, t_last, c0, inv, alpha, log_scale, err, cheb)
+
+
+def joint_log_weight_fn(config, ws):
+    """log W per joint as a function of t = |T' - T|², mirroring the kernel's build."""
+    if config.weight == "fpi-rt":
+        fit = BroadChebyshev(ws.table, ws.table_error) if ws.chebyshev else \
+            BroadTable(ws.table, ws.t_scale, ws.t_last, ws.table_error)
+        return lambda t: fit.log_joint(t, ws.c0, ws.inv_2eps2)
+    if config.weight == "fpi-sw":
+        return lambda t: -ws.sw_alpha * 0.5 * t
+    return None
+
+
+def path_log_weight(beta: np.ndarray, omega_s, omega_r, joint_log_weight) -> np.ndarray:
+    """Σ over the M-1 joints of joint_log_weight(|T_{j+1} - T_j|²); None means W ≡ 1."""
+    if joint_log_weight is None:
+        return np.zeros(beta.shape[0])
+    count = beta.shape[0]
+    tangents = np.concatenate([np.broadcast_to(np.asarray(omega_s, float), (count, 1, 3)), beta,
+                               np.broadcast_to(np.asarray(omega_r, float), (count, 1, 3))], axis=1)
+    turn = np.diff(tangents, axis=1)
+    return joint_log_weight(dot(turn, turn)).sum(axis=1)

@@ -6,7 +6,7 @@ the oracle; the benchmark uses it as the baseline.
 """
 from fpi_cl.reference.philox import DrawStream, philox4x32_10
 from fpi_cl.reference.paths import generate_paths
-from fpi_cl.reference.weights import path_log_weight
+from fpi_cl.model.weights import path_log_weight
 from fpi_cl.reference.solver import reference_estimate
 
 __all__ = ["DrawStream", "philox4x32_10", "generate_paths", "path_log_weight",

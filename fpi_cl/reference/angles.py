@@ -9,8 +9,9 @@ import numpy as np
 from fpi_cl.model import records as logsum
 from fpi_cl.reference.paths import circle_steps
 from fpi_cl.reference.philox import DrawStream
-from fpi_cl.reference.solver import joint_log_weight_fn, reference_estimate
-from fpi_cl.reference.weights import path_log_weight
+from fpi_cl.model.weights import joint_log_weight_fn
+from fpi_cl.reference.solver import reference_estimate
+from fpi_cl.model.weights import path_log_weight
 
 
 def sphere_dir(u0, u1):

@@ -4,7 +4,7 @@ from __future__ import annotations
 import numpy as np
 
 from fpi_cl.model.plan import generator_plan
-from fpi_cl.reference.frame import axis_of, dot, frame_basis
+from fpi_cl.model.frame import axis_of, dot, frame_basis
 from fpi_cl.reference.lens import lens_make, lens_sample
 from fpi_cl.reference.philox import DrawStream
 

@@ -10,7 +10,7 @@ from __future__ import annotations
 import numpy as np
 
 from fpi_cl.model import records as logsum
-from fpi_cl.reference.frame import axis_of, dot
+from fpi_cl.model.frame import axis_of, dot
 from fpi_cl.reference.paths import generate_paths
 from fpi_cl.reference.philox import DrawStream
 

@@ -4,20 +4,8 @@ from __future__ import annotations
 import numpy as np
 
 from fpi_cl.model import records as logsum
-from fpi_cl.model.weights import BroadChebyshev, BroadTable
+from fpi_cl.model.weights import joint_log_weight_fn, path_log_weight
 from fpi_cl.reference.paths import generate_paths
-from fpi_cl.reference.weights import path_log_weight
-
-
-def joint_log_weight_fn(config, ws):
-    """log W per joint as a function of t = |T' - T|², mirroring the kernel's build."""
-    if config.weight == "fpi-rt":
-        fit = BroadChebyshev(ws.table, ws.table_error) if ws.chebyshev else \
-            BroadTable(ws.table, ws.t_scale, ws.t_last, ws.table_error)
-        return lambda t: fit.log_joint(t, ws.c0, ws.inv_2eps2)
-    if config.weight == "fpi-sw":
-        return lambda t: -ws.sw_alpha * 0.5 * t
-    return None
 
 
 def reference_log_contributions(config, bc, first: int, count: int, seed: int, ws=None):

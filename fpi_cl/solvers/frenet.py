@@ -19,7 +19,7 @@ T_{M-1} = -ω_R, is a failure: the move is discarded, counted, and the chain sta
 from its seed curve, as in §3.3.2; only successful moves give paths (Algorithm 1), so
 paths/s counts the time of the failed solves too.
 
-The seed curve: a generated path (fpi_cl/reference/paths.py) converted exactly into
+The seed curve: a generated path (the perturbation solver's seed, in double) converted exactly into
 (κ_j, τ_j) joint by joint (each turn T_j → T_{j+1} is a rotation about an axis in the
 T-B plane of frame j). The prior work's Bézier seed only had to be some valid path.
 
@@ -42,10 +42,9 @@ from fpi_cl.errors import UserError
 from fpi_cl.model.geometry import BoundaryCondition
 from fpi_cl.model.records import record_add
 from fpi_cl.solvers.perturbation import attenuation_setup, chain_plan, chain_result, reduce_chains
-from fpi_cl.reference.frame import frame_basis
-from fpi_cl.reference.perturb import seed_chains
-from fpi_cl.reference.solver import joint_log_weight_fn
-from fpi_cl.reference.weights import path_log_weight
+from fpi_cl.model.frame import frame_basis
+from fpi_cl.model.weights import joint_log_weight_fn
+from fpi_cl.model.weights import path_log_weight
 from fpi_cl.solvers.result import Result, infeasible_result
 
 MAX_EVALUATIONS = 100       # residual evaluations per root solve ("maxSteps")
@@ -209,7 +208,7 @@ class FrenetChain:
 
 
 class FrenetRootSolver:
-    """Runs root-solve chains on the host (the `device` argument is not used)."""
+    """Runs root-solve chains on the host; the device generates their seed paths."""
 
     chains_default = 4
 
@@ -219,8 +218,15 @@ class FrenetRootSolver:
         self.chain = config.chain
 
     def make_chains(self, bc: BoundaryCondition, count: int, seed: int) -> list[FrenetChain]:
-        steps, ok = seed_chains(np.arange(count), bc.q, bc.n_free, seed, "double",
-                                self.config.midpoint)
+        # Seeds as the perturbation solver's chains have them: generated paths (double).
+        from fpi_cl.device.opencl import Device, open_device
+        from fpi_cl.solvers.perturbation import PerturbationSolver
+        if not isinstance(self.device, Device):
+            self.device = open_device(self.device)
+        seeder = PerturbationSolver(self.config.model_copy(update={"precision": "double"}), self.device)
+        chains = seeder.chain_set(bc, 0, count, seed, attenuation_setup(self.config, bc))
+        chains.seed_chains()
+        steps, ok = chains.steps(), chains.seed_ok()
         if not ok.all():
             raise UserError("frenet-root-solve: no valid seed path found for a chain")
         return [FrenetChain(bc, steps[c], np.random.default_rng([seed, c])) for c in range(count)]

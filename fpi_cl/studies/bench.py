@@ -98,7 +98,7 @@ def _perturbation_row(dev, m: int, precision: str, n: int, generation: dict, ech
     and of its numpy mirror, for the same condition as the generation row."""
     from fpi_cl.solvers.perturbation import PerturbationSolver, attenuation_setup
     from fpi_cl.reference.perturb import run_chains
-    from fpi_cl.reference.solver import joint_log_weight_fn
+    from fpi_cl.model.weights import joint_log_weight_fn
     cfg = bench_config(m, precision, n, "perturbation")
     bc = boundary_conditions(cfg)[0]
     solver = PerturbationSolver(cfg, dev)

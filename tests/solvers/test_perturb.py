@@ -19,7 +19,7 @@ from fpi_cl.errors import UserError
 from fpi_cl.solvers.perturbation import ChainPlan, PerturbationSolver, attenuation_setup, chain_plan
 from fpi_cl.studies.perturbation import chi_square, e0_axis, e0_bin_probabilities, smooth_seed_steps
 from fpi_cl.reference import perturb as ref
-from fpi_cl.reference.solver import joint_log_weight_fn
+from fpi_cl.model.weights import joint_log_weight_fn
 
 Z_MAX = 4.0
 OBLIQUE = dict(source=dict(position=[0, 0, 0], direction=[0.96, 0.28, 0.0]),

@@ -1,4 +1,5 @@
-"""Mirror of kernels/frame.clh (vectorised over rows of (..., 3) arrays)."""
+"""Local frames and vector helpers in numpy (vectorised over rows of (..., 3) arrays), the
+mirror of kernels/frame.clh; used by the numpy solvers and the reference."""
 from __future__ import annotations
 
 import numpy as np
