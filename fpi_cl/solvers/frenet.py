@@ -45,7 +45,7 @@ from fpi_cl.solvers.perturbation import attenuation_setup, chain_plan, chain_res
 from fpi_cl.model.frame import frame_basis
 from fpi_cl.model.weights import joint_log_weight_fn
 from fpi_cl.model.weights import path_log_weight
-from fpi_cl.solvers.result import Result, infeasible_result
+from fpi_cl.solvers.result import Result, skip_infeasible
 
 MAX_EVALUATIONS = 100       # residual evaluations per root solve ("maxSteps")
 KAPPA_MAX_DS = 0.5          # κ_m is drawn in [-κ_max, κ_max] with κ_max Δs = this (radians)
@@ -233,10 +233,9 @@ class FrenetRootSolver:
 
     def run(self, bc: BoundaryCondition, paths: int, seed: int,
             progress: Optional[Callable[[int], None]] = None) -> Result:
-        if not bc.feasible:
-            if progress:
-                progress(paths)
-            return infeasible_result(bc)
+        skipped = skip_infeasible(bc, paths, progress)
+        if skipped is not None:
+            return skipped
         plan = chain_plan(paths, self.chain)
         ws = attenuation_setup(self.config, bc)
         joint = joint_log_weight_fn(self.config, ws)

@@ -17,7 +17,7 @@ from fpi_cl.model.geometry import BoundaryCondition
 from fpi_cl.model.plan import build_defines
 from fpi_cl.model.records import CHUNK, pow2_at_least
 from fpi_cl.model.weights import WeightSetup, weight_setup
-from fpi_cl.solvers.result import Result, infeasible_result
+from fpi_cl.solvers.result import Result, skip_infeasible
 
 
 WEIGHT_CODES = {"unit": 0, "fpi-rt": 1, "fpi-sw": 2}
@@ -99,10 +99,9 @@ class GenerationSolver(SolverHost):
 
     def run(self, bc: BoundaryCondition, paths: int, seed: int,
             progress: Optional[Callable[[int], None]] = None) -> Result:
-        if not bc.feasible:
-            if progress:
-                progress(paths)
-            return infeasible_result(bc)
+        skipped = skip_infeasible(bc, paths, progress)
+        if skipped is not None:
+            return skipped
         ws = weight_setup(self.config, bc)
         kernel = self.generate_kernel(ws)
         group = self.group

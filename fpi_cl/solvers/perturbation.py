@@ -36,7 +36,7 @@ from fpi_cl.errors import UserError
 from fpi_cl.model.geometry import BoundaryCondition
 from fpi_cl.device.host import AdaptiveSize
 from fpi_cl.solvers.generation import SolverHost
-from fpi_cl.solvers.result import Result, infeasible_result
+from fpi_cl.solvers.result import Result, skip_infeasible
 from fpi_cl.model.weights import WeightSetup, weight_setup
 
 MAX_MOVES = (1 << 31) - 1          # a chain's draw blocks must fit the 32-bit counter word
@@ -301,10 +301,9 @@ class PerturbationSolver(SolverHost):
 
     def run(self, bc: BoundaryCondition, paths: int, seed: int,
             progress: Optional[Callable[[int], None]] = None) -> Result:
-        if not bc.feasible:
-            if progress:
-                progress(paths)
-            return infeasible_result(bc)
+        skipped = skip_infeasible(bc, paths, progress)
+        if skipped is not None:
+            return skipped
         plan = chain_plan(paths, self.chain)
         ws = attenuation_setup(self.config, bc)
         per_set = self.chains_per_set(bc, plan.chains)

@@ -40,3 +40,13 @@ class Result:
 
 def infeasible_result(bc: BoundaryCondition) -> Result:
     return Result(bc.arclength, bc.receiver_angle_deg, "0", None, None, 0.0, 0, 0.0, False, 0.0)
+
+
+def skip_infeasible(bc: BoundaryCondition, paths: int, progress=None) -> Optional[Result]:
+    """The result of a condition no path meets (counted as done), else None: every
+    solver's run() starts with it."""
+    if bc.feasible:
+        return None
+    if progress:
+        progress(paths)
+    return infeasible_result(bc)
