@@ -12,6 +12,7 @@ from pathlib import Path
 from typing import Callable, Iterable, Optional
 
 from fpi_cl.errors import UserError
+from fpi_cl.model.records import ESS_TRUSTED
 
 # Order of the JSON/CSV keys (docs/method.md §7); extras follow in order of first appearance.
 KEYS = ("arclength", "receiver_angle_deg", "value", "log10", "rel_stderr", "ess", "paths",

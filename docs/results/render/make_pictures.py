@@ -5,7 +5,7 @@ grey scale per row (black: the largest loss, white: the largest gain). The empty
 (*_none.yaml) use the same seed, hence the same random numbers, so the ratio shows what
 the object changes with most of the sampling noise cancelled.
 
-    make renders && .venv/bin/python docs/render/make_pictures.py [RENDER_DIR]
+    make renders && .venv/bin/python docs/results/render/make_pictures.py [RENDER_DIR]
 """
 from __future__ import annotations
 

@@ -1,0 +1,41 @@
+"""`fpi-cl bench`: solver throughput per segment count and precision (fpi_cl/studies/bench.py)."""
+from __future__ import annotations
+
+import click
+
+from fpi_cl.cli.common import EXIT_INTERRUPTED, Count, device_option, echo_err, segment_list
+from fpi_cl.errors import Interrupted
+
+
+@click.command()
+@device_option
+@click.option("--segments", callback=segment_list, metavar="M,M,...",
+              help="Segment counts to time, e.g. 6,18,66 (default 6,18,66,258).")
+@click.option("--paths", type=Count(1), help="Paths per measurement.")
+@click.option("--precision", type=click.Choice(["float", "double", "both"]), default=None,
+              help="Path geometry precision (default both).")
+@click.option("--format", "fmt", type=click.Choice(["table", "json"]), default="table",
+              show_default=True)
+@click.pass_context
+def bench(ctx, device_spec, segments, paths, precision, fmt):
+    """Measure solver throughput (paths/s) per segment count and precision."""
+    from fpi_cl.studies import bench as benchmod    # looked up now: tests replace it
+    from fpi_cl.io.output import format_rows_json, format_rows_table
+
+    kwargs = {"device": device_spec, "paths": paths, "echo": echo_err}   # notes: stdout stays data
+    if segments is not None:
+        kwargs["segments"] = segments
+    if precision is not None:
+        kwargs["precisions"] = ("float", "double") if precision == "both" else (precision,)
+    try:
+        rows = benchmod.run(**kwargs)
+    except (Interrupted, KeyboardInterrupt) as err:
+        rows = list(err.finished) if isinstance(err, Interrupted) else []
+        if rows:
+            click.echo(format_rows_json(rows) if fmt == "json" else format_rows_table(rows), nl=False)
+        click.echo(f"interrupted: {len(rows)} measurements finished", err=True)
+        ctx.exit(EXIT_INTERRUPTED)
+    click.echo(format_rows_json(rows) if fmt == "json" else format_rows_table(rows), nl=False)
+
+
+COMMANDS = [bench]

@@ -1,0 +1,112 @@
+"""`fpi-cl render`, `make-vdb`, `make-cloud`: renders of volumes and the grids they use
+(docs/method.md §6)."""
+from __future__ import annotations
+
+import math
+
+import click
+
+from fpi_cl.cli.common import (EXIT_INTERRUPTED, Count, LazyProgress, device_option,
+                               out_dir_option, seed_option)
+from fpi_cl.errors import UserError
+
+
+def _positive_float(ctx, param, value):
+    if value is not None and not (math.isfinite(value) and value > 0):
+        raise click.BadParameter(f"must be a positive number (got {value})")
+    return value
+
+
+def _nonnegative_float(ctx, param, value):
+    if value is not None and not (math.isfinite(value) and value >= 0):
+        raise click.BadParameter(f"must be a number >= 0 (got {value})")
+    return value
+
+
+@click.command("render")
+@click.argument("configs", nargs=-1, required=True, metavar="CONFIG...")
+@device_option
+@out_dir_option("renders", "Directory for NAME.exr, NAME.png, NAME_error.exr, NAME.json (made if missing).")
+@click.option("--paths-per-pixel", type=Count(1), help="Paths per pixel (overrides the configs).")
+@seed_option("configs")
+@click.pass_context
+def render_command(ctx, configs, device_spec, out_dir, paths_per_pixel, seed):
+    """Render the scenes of the YAML CONFIGs: a beam emitter, an image-plane receiver and
+    volumes (spheres, OpenVDB grids). Every config is checked before the first render
+    starts; Ctrl-C keeps the renders that finished."""
+    from fpi_cl.device.opencl import open_device
+    from fpi_cl.render.renderer import prepare_scene, render_scene
+
+    scenes = [prepare_scene(path, paths_per_pixel, seed) for path in configs]
+    names = {}
+    for sc in scenes:
+        other = names.setdefault(sc.config.output.name, sc.source)
+        if other != sc.source:
+            raise UserError(f"{sc.source}: output.name: '{sc.config.output.name}' is also the "
+                            f"output of {other}")
+    from fpi_cl.io.output import prepare_out_dir
+    out = prepare_out_dir(out_dir)
+    dev = open_device(device_spec)
+    done = 0
+    for sc in scenes:
+        cols, rows = sc.config.receiver.pixels
+        progress = LazyProgress(cols * rows * sc.config.paths_per_pixel,
+                                f"rendering {sc.config.output.name}")
+        try:
+            files, line = render_scene(sc, dev, out, progress)
+        except KeyboardInterrupt:
+            progress.close()
+            click.echo(f"interrupted: {done} of {len(scenes)} renders finished"
+                       + (f" (in {out})" if done else "")
+                       + f"; nothing was written for {sc.config.output.name}", err=True)
+            ctx.exit(EXIT_INTERRUPTED)
+        finally:
+            progress.close()
+        done += 1
+        click.echo(f"{files['png']}: {line}")
+    click.echo(f"images in {out}/ (NAME.png: log value; NAME.exr: linear value; "
+               f"NAME_error.exr: relative standard error; NAME.json: details)")
+
+
+@click.command("make-vdb")
+@click.argument("mesh", metavar="MESH.obj|.ply")
+@click.argument("out", metavar="OUT.vdb")
+@click.option("--voxel-size", type=float, callback=_positive_float,
+              help="Voxel edge in the mesh's units (default: its longest side / 64).")
+@click.option("--density", type=float, default=1.0, show_default=True, callback=_nonnegative_float,
+              help="Density inside the mesh.")
+@click.option("--grid", "grid_name", default="density", show_default=True, help="Grid name.")
+@click.option("--half-width", type=float, default=3.0, show_default=True, callback=_positive_float,
+              help="Narrow band of the level set, in voxels.")
+def make_vdb(mesh, out, voxel_size, density, grid_name, half_width):
+    """Turn a closed triangle mesh into a fog-volume density grid (OpenVDB level set from
+    polygons, then fog volume); holes in the mesh are capped first."""
+    from fpi_cl.io import vdb as vdb
+    points, triangles = vdb.read_mesh(mesh)
+    points, triangles, holes = vdb.close_holes(points, triangles)
+    size = voxel_size or vdb.default_voxel_size(points)
+    grid = vdb.mesh_to_fog(points, triangles, size, density, half_width, grid_name)
+    vdb.write_grid(out, grid)
+    capped = f"; capped {holes} hole{'s' * (holes != 1)}" if holes else ""
+    click.echo(f"wrote {out}: {vdb.grid_summary(grid)}{capped}")
+
+
+@click.command("make-cloud")
+@click.argument("out", metavar="OUT.vdb")
+@click.option("--resolution", type=Count(4, 512), default=48, show_default=True,
+              help="Voxels along each axis.")
+@click.option("--seed", type=Count(0, 2 ** 63 - 1), default=1, show_default=True,
+              help="Noise seed.")
+@click.option("--density", type=float, default=1.0, show_default=True, callback=_nonnegative_float,
+              help="Peak density.")
+@click.option("--grid", "grid_name", default="density", show_default=True, help="Grid name.")
+def make_cloud(out, resolution, seed, density, grid_name):
+    """Write a procedural noise cloud (density in [0, 1] × --density, spanning [-1, 1]³;
+    place it with a render config's transform)."""
+    from fpi_cl.io import vdb as vdb
+    grid = vdb.cloud_grid(resolution, seed, density, grid_name)
+    vdb.write_grid(out, grid)
+    click.echo(f"wrote {out}: {vdb.grid_summary(grid)}")
+
+
+COMMANDS = [render_command, make_vdb, make_cloud]

@@ -1,0 +1,74 @@
+"""`fpi-cl solve`: G_M for every boundary condition of a solve config (docs/method.md §5, §7)."""
+from __future__ import annotations
+
+import click
+
+from fpi_cl.cli.common import (EXIT_INTERRUPTED, Count, LazyProgress, device_option,
+                               out_file_option, seed_option)
+from fpi_cl.errors import Interrupted
+
+
+def _emit(text: str, out, what: str = "") -> None:
+    from fpi_cl.io.output import write_atomic
+    if out:
+        write_atomic(out, text)
+        if what:
+            click.echo(f"wrote {what} to {out}", err=True)
+    else:
+        click.echo(text, nl=False)
+
+
+@click.command()
+@click.argument("config", metavar="CONFIG")
+@device_option
+@click.option("--paths", type=Count(1), help="Paths per boundary condition (overrides the config).")
+@seed_option("config")
+@out_file_option("Write the results to FILE (atomically) instead of stdout.")
+@click.option("--format", "fmt", type=click.Choice(["table", "json", "csv"]), default="table",
+              show_default=True)
+@click.pass_context
+def solve(ctx, config, device_spec, paths, seed, out, fmt):
+    """Evaluate G_M for every boundary condition of the YAML CONFIG."""
+    from fpi_cl.config.solve import load_solve_config, parse_solve_config
+    from fpi_cl.device.opencl import open_device
+    from fpi_cl.model.geometry import boundary_conditions
+    from fpi_cl.io.output import check_writable, format_csv, format_json, format_table
+    from fpi_cl.solvers.registry import solve as run_solve   # looked up now: tests replace it
+
+    cfg = load_solve_config(config)
+    updates = {k: v for k, v in (("paths", paths), ("seed", seed)) if v is not None}
+    if updates:
+        cfg = parse_solve_config({**cfg.model_dump(exclude_none=True), **updates}, str(config))
+    if out:
+        check_writable(out)
+    swept = bool(cfg.sweep and cfg.sweep.receiver_angle_deg)
+    n_bc = len(boundary_conditions(cfg))
+
+    def render(results, dev):
+        if fmt == "json":
+            return format_json(results, swept)
+        if fmt == "csv":
+            return format_csv(results, swept)
+        return format_table(results, cfg, dev.label if dev is not None else None)
+
+    progress = LazyProgress(n_bc * cfg.paths, f"solving {n_bc} condition{'s' * (n_bc != 1)}")
+    dev = None
+    try:
+        dev = open_device(device_spec)
+        results = run_solve(cfg, device=dev, progress=progress)
+    except (Interrupted, KeyboardInterrupt) as err:
+        progress.close()
+        finished = err.finished if isinstance(err, Interrupted) else []
+        if finished:
+            _emit(render(finished, dev), out)      # the note below says where
+            click.echo(f"interrupted: {len(finished)} of {n_bc} conditions finished "
+                       f"({'written to ' + str(out) if out else 'shown above'})", err=True)
+        else:
+            click.echo("interrupted before any condition finished: nothing written", err=True)
+        ctx.exit(EXIT_INTERRUPTED)
+    finally:
+        progress.close()
+    _emit(render(results, dev), out, f"{len(results)} results")
+
+
+COMMANDS = [solve]
