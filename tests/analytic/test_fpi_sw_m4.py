@@ -110,6 +110,7 @@ def device_run(request, device):
     return precision, config, list(zip(boundary_conditions(config), results))
 
 
+@pytest.mark.opencl
 def test_measure_estimator_matches_quadrature(device_run):
     precision, config, runs = device_run
     near_edge, compared, worst = 0, 0, 0.0
@@ -137,6 +138,7 @@ def test_measure_estimator_matches_quadrature(device_run):
     print(f"{precision}: worst |z| over sampled cells = {worst:.2f}")
 
 
+@pytest.mark.opencl
 def test_measure_estimator_rejects_printed_form(device_run):
     # The same comparison has the power to tell eq. 5.7 as printed from the truth: at
     # S = 20, 90° the printed form is 2.28 times too large, hundreds of σ away.

@@ -103,6 +103,7 @@ def m5_run(device):
     return config, list(zip(boundary_conditions(config), fpi_cl.solve(config, device=device)))
 
 
+@pytest.mark.opencl
 def test_measure_estimator_matches_quadrature_m5(m5_run):
     config, runs = m5_run
     compared, near_edge, worst = 0, 0, 0.0

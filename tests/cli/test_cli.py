@@ -129,6 +129,7 @@ def test_config_not_a_mapping(tmp_path):
     assert_bad_input(invoke("solve", path), "list.yaml")
 
 
+@pytest.mark.opencl
 @pytest.mark.parametrize("spec", ["99", "no-such-device-anywhere"])
 def test_bad_device(tmp_path, spec):
     out = tmp_path / "r.json"
@@ -176,6 +177,7 @@ def test_error_leaves_existing_output_alone(tmp_path):
     assert sorted(p.name for p in tmp_path.iterdir()) == ["r.json", "run.yaml"]
 
 
+@pytest.mark.opencl
 def test_bugs_keep_their_traceback(tmp_path, monkeypatch):
     solve_module = importlib.import_module("fpi_cl.solvers.registry")
 
@@ -227,6 +229,7 @@ def sweep_json(tmp_path_factory):
     return strict_json(result.stdout)
 
 
+@pytest.mark.opencl
 def test_json_keys_and_types(sweep_json):
     assert len(sweep_json) == len(SWEEP["arclength"]) * len(SWEEP["receiver_angle_deg"])
     for d in sweep_json:
@@ -245,12 +248,14 @@ def test_json_keys_and_types(sweep_json):
     assert any(d["feasible"] for d in sweep_json)
 
 
+@pytest.mark.opencl
 def test_infeasible_condition(sweep_json):
     short = [d for d in sweep_json if d["arclength"] == 5]
     assert short and all(d["feasible"] is False and d["value"] == "0" and d["log10"] is None
                          for d in short)
 
 
+@pytest.mark.opencl
 def test_json_without_sweep_has_no_angle(tmp_path):
     result = invoke("solve", write_config(tmp_path), "--format", "json")
     assert result.exit_code == 0, result.output
@@ -258,6 +263,7 @@ def test_json_without_sweep_has_no_angle(tmp_path):
     assert "receiver_angle_deg" not in d and d["feasible"] is True and d["arclength"] == 12
 
 
+@pytest.mark.opencl
 def test_table(tmp_path):
     result = invoke("solve", write_config(tmp_path, sweep=SWEEP))
     assert result.exit_code == 0, result.output
@@ -275,6 +281,7 @@ def test_table(tmp_path):
     assert max(map(len, lines)) <= 120
 
 
+@pytest.mark.opencl
 def test_table_marks_uniform_as_biased(tmp_path):
     path = write_config(tmp_path, estimator="uniform", midpoint="uniform")
     result = invoke("solve", path)
@@ -282,6 +289,7 @@ def test_table_marks_uniform_as_biased(tmp_path):
     assert "biased: the dissertation's estimator" in result.stdout.splitlines()[0]
 
 
+@pytest.mark.opencl
 def test_csv(tmp_path, sweep_json):
     result = invoke("solve", write_config(tmp_path, sweep=SWEEP), "--format", "csv")
     assert result.exit_code == 0, result.output
@@ -295,6 +303,7 @@ def test_csv(tmp_path, sweep_json):
     assert [r["value"] for r in rows] == [d["value"] for d in sweep_json]
 
 
+@pytest.mark.opencl
 def test_out_writes_file(tmp_path):
     out = tmp_path / "results.json"
     result = invoke("solve", write_config(tmp_path, sweep=SWEEP), "--format", "json", "--out", out)
@@ -305,6 +314,7 @@ def test_out_writes_file(tmp_path):
     assert sorted(p.name for p in tmp_path.iterdir()) == ["results.json", "run.yaml"]
 
 
+@pytest.mark.opencl
 def test_paths_and_seed_override(tmp_path):
     path = write_config(tmp_path)
     runs = {}
@@ -319,6 +329,7 @@ def test_paths_and_seed_override(tmp_path):
     assert runs[3][0] != runs[4][0]          # another seed: other draws
 
 
+@pytest.mark.opencl
 def test_devices_lists_one():
     result = invoke("devices")
     assert result.exit_code == 0, result.output
@@ -335,6 +346,7 @@ def fake_result(s, angle, feasible=True):
     return Result(s, angle, "1.2345e-6", -5.9085, 0.031, 5000.0, 2000, 1.0, True, 0.1, None, 2e4)
 
 
+@pytest.mark.opencl
 @pytest.mark.parametrize("fmt", ["table", "json"])
 def test_interrupt_keeps_finished(tmp_path, monkeypatch, fmt):
     solve_module = importlib.import_module("fpi_cl.solvers.registry")
@@ -360,6 +372,7 @@ def test_interrupt_keeps_finished(tmp_path, monkeypatch, fmt):
     assert "1.2345e-6" in out.read_text()
 
 
+@pytest.mark.opencl
 def test_interrupt_before_anything_finished(tmp_path, monkeypatch):
     solve_module = importlib.import_module("fpi_cl.solvers.registry")
 
@@ -372,6 +385,7 @@ def test_interrupt_before_anything_finished(tmp_path, monkeypatch):
     assert "Traceback" not in result.output
 
 
+@pytest.mark.opencl
 def test_sigint_subprocess(tmp_path):
     # The infeasible conditions finish at once; the last one would run for hours.
     path = write_config(tmp_path, sweep={"arclength": [5, 6, 12]})

@@ -8,6 +8,8 @@ from fpi_cl.reference.solver import reference_log_contributions
 from fpi_cl.solvers.generation import GenerationSolver
 from fpi_cl.solvers.probes import Probe
 
+pytestmark = pytest.mark.opencl
+
 SEGMENTS = [4, 5, 6, 7, 9, 18, 66]
 # Point agreement in units of Δs (docs/method.md §2: 1e-4 in float, 1e-9 in double); segment lengths
 # to 1e-5 relative in float.

@@ -11,6 +11,7 @@ import pytest
 from tests.helpers import first_bc, make_config
 from fpi_cl.analytic.fpi_rt import log_joint_quadrature
 from fpi_cl.solvers.generation import GenerationSolver
+from fpi_cl.solvers.probes import PROBE_PROGRAM
 from fpi_cl.model.weights import weight_setup
 from fpi_cl.model.weights import TABLE_TOLERANCE, log_joint_series, phase_norm, series_lambda
 
@@ -78,7 +79,7 @@ def device_log_joint(solver, ws, t):
     t_buf = cl.Buffer(ctx, mf.READ_ONLY | mf.COPY_HOST_PTR, hostbuf=t_host)
     out = np.empty(padded, solver.real)
     out_buf = cl.Buffer(ctx, mf.WRITE_ONLY, out.nbytes)
-    kernel = solver.kernel(ws, "joint_weights")
+    kernel = solver.kernel(ws, "joint_weights", PROBE_PROGRAM)
     kernel(padded // lanes, None, count=count, t_in=t_buf, **solver.weight_args(ws), out=out_buf)
     cl.enqueue_copy(queue, out, out_buf).wait()
     return out[:count].astype(np.float64), t_host[:count].astype(np.float64)
@@ -99,6 +100,7 @@ def test_media_cover_both_fit_kinds():
 @pytest.mark.parametrize("precision", ["float", "double"])
 @pytest.mark.parametrize("label, sigma_b, mu, eps, arclength, segments, lam, kind", MEDIA,
                          ids=[m[0] for m in MEDIA])
+@pytest.mark.opencl
 def test_device_joint_weights_match_series(device, precision, label, sigma_b, mu, eps,
                                            arclength, segments, lam, kind):
     if precision == "double" and not device.has_double:

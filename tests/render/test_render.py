@@ -30,6 +30,8 @@ from fpi_cl.solvers.generation import GenerationSolver
 
 pyopenvdb = pytest.importorskip("pyopenvdb")
 
+pytestmark = pytest.mark.opencl
+
 WIDE = dict(sigma_a=0.04, sigma_b=1.0, mu=1.0, epsilon=1.0)   # ESS/n ~ 0.05-0.2 at M <= 10
 
 
@@ -239,6 +241,7 @@ def test_media_lookup_matches_mirror_and_placement(device, tmp_path, mixing):
     assert r.sigma(outside)[1][0] == pytest.approx(0.02, rel=1e-6)
 
 
+@pytest.mark.slow
 def test_replace_object_like_its_background_changes_nothing(device):
     """Under `replace` a sphere with the background's own coefficients is no object: the
     image is bit-identical to the empty scene's; under `add` it doubles σ inside and the

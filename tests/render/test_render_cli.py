@@ -120,6 +120,7 @@ def test_every_config_is_checked_before_rendering(tmp_path):
     assert_bad(invoke("render", good, same, "--out", out), "output.name", out=out)
 
 
+@pytest.mark.opencl
 def test_render_writes_images_and_sidecar(tmp_path):
     path = write_scene(tmp_path)
     out = tmp_path / "out"
@@ -159,6 +160,7 @@ def test_render_writes_images_and_sidecar(tmp_path):
     np.testing.assert_allclose(img[:, :, 0] / 255.0, norm, atol=0.6 / 255 + 1e-6)
 
 
+@pytest.mark.opencl
 def test_values_beyond_float_range_survive(tmp_path, device):
     """M = 66 FPI-RT values are ~1e+30 and far beyond; the EXR's scale keeps them."""
     path = write_scene(tmp_path, {"segments": 66, "paths_per_pixel": 64,
@@ -174,6 +176,7 @@ def test_values_beyond_float_range_survive(tmp_path, device):
     assert float(log10.max()) == pytest.approx(side["value"]["log10_max"], abs=1e-4)
 
 
+@pytest.mark.opencl
 def test_interrupt_keeps_finished_renders(tmp_path, monkeypatch):
     first = write_scene(tmp_path, {"output": {"name": "first"}}, name="first.yaml")
     second = write_scene(tmp_path, {"output": {"name": "second"}}, name="second.yaml")
@@ -271,6 +274,7 @@ def test_make_vdb_bad_input(tmp_path):
     assert not (tmp_path / "o.vdb").exists()
 
 
+@pytest.mark.opencl
 def test_make_cloud_renders(tmp_path):
     out = tmp_path / "cloud.vdb"
     result = invoke("make-cloud", out, "--resolution", 24, "--seed", 2)

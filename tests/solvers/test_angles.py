@@ -28,6 +28,7 @@ def test_solver_is_selected_by_config():
     assert solver_class("angle-integration") is AngleIntegrationSolver
 
 
+@pytest.mark.opencl
 @pytest.mark.parametrize("weight", ["fpi-rt", "fpi-sw", "unit"])
 @pytest.mark.parametrize("estimator", ["measure", "uniform"])
 def test_device_equals_reference_in_double(device, weight, estimator):
@@ -52,6 +53,7 @@ def flight_config(n_free, ratio, paths, seed=21):
 CASES = [(n, r) for n in (2, 3, 4, 5, 6) for r in (0.1, 0.5, 0.9)]
 
 
+@pytest.mark.opencl
 @pytest.mark.parametrize("n_free,ratio", CASES, ids=[f"N{n}-{r}" for n, r in CASES])
 def test_unit_weight_gives_the_random_flight_normaliser(device, n_free, ratio):
     cfg = flight_config(n_free, ratio, 1 << 17)
@@ -71,6 +73,7 @@ def cap_probability(bc) -> float:
     return (1.0 - c0) / 2.0
 
 
+@pytest.mark.opencl
 def test_valid_fraction_is_the_closing_probability(device):
     sweep = {"arclength": [11, 14, 17, 20], "receiver_angle_deg": [0, 90, 180]}
     cfg = make_config(solver="angle-integration", weight="fpi-sw", segments=5, paths=1 << 16,
@@ -116,6 +119,8 @@ def z_truth(r, truth_log) -> float:
     return (rho - 1.0) / (rho * r.rel_stderr)
 
 
+@pytest.mark.slow
+@pytest.mark.opencl
 @pytest.mark.parametrize("segments", [5, 6])
 def test_measure_agrees_with_generation_and_quadrature(device, segments):
     cfg, bcs, angles, generation = run_pair(device, segments, "measure")
@@ -135,6 +140,7 @@ def test_measure_agrees_with_generation_and_quadrature(device, segments):
     assert compared >= 6
 
 
+@pytest.mark.opencl
 def test_uniform_agrees_with_generation_at_m5(device):
     """At M = 5 the angle integration's closing samples (β_1 uniform on the cap, then the
     circle) have the distribution of the generator's cap-and-circle: the dissertation's

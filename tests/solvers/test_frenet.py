@@ -34,6 +34,7 @@ def test_polyline_to_frenet_parameters_and_back():
         assert np.abs(back - tangents).max() <= 1e-12
 
 
+@pytest.mark.opencl      # the chains' seed paths come from the device
 @pytest.mark.parametrize("segments", [8, 20])
 def test_accepted_paths_meet_the_end_constraints(segments):
     cfg = make_config(solver="frenet-root-solve", segments=segments)
@@ -52,6 +53,7 @@ def test_accepted_paths_meet_the_end_constraints(segments):
     assert chain.attempts >= 25 and 0 <= chain.failures < chain.attempts
 
 
+@pytest.mark.opencl
 def test_a_failed_solve_restarts_from_the_seed():
     cfg = make_config(solver="frenet-root-solve", segments=10)
     bc = first_bc(cfg)
@@ -66,6 +68,7 @@ def test_a_failed_solve_restarts_from_the_seed():
     pytest.fail("no root solve failed in 200 moves")
 
 
+@pytest.mark.opencl
 def test_solve_reports_failure_rate_and_the_caveat():
     cfg = make_config(solver="frenet-root-solve", segments=12, paths=24, weight="fpi-rt",
                       chain=dict(length=12, burn_in=0))
@@ -79,6 +82,7 @@ def test_solve_reports_failure_rate_and_the_caveat():
     assert again.value == r.value and again.extra["failures"] == r.extra["failures"]
 
 
+@pytest.mark.opencl
 def test_bench_prints_all_three_solvers_in_one_run(device):
     lines = []
     rows = bench.run(device=device, segments=(12,), paths=24, precisions=("float",), echo=lines.append)

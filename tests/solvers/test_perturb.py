@@ -41,6 +41,7 @@ def run_set(solver, bc, chains, plan, seed, launch=None):
 
 # --- the kernel against its numpy mirror ----------------------------------------------
 
+@pytest.mark.opencl
 @pytest.mark.parametrize("lanes", [None, 1], ids=["device-lanes", "one-lane"])
 def test_kernel_chains_equal_reference_in_double(device, lanes):
     """Same draws, same blocks, same rotations, re-projection and records: after 320
@@ -64,6 +65,7 @@ def test_kernel_chains_equal_reference_in_double(device, lanes):
     assert np.allclose(got[:, 1:], want["records"][:, 1:], rtol=1e-9, atol=0)
 
 
+@pytest.mark.opencl
 def test_tempered_moves_equal_reference(device):
     """The Metropolis variant (annealed importance sampling) keeps or rejects the same
     moves as its mirror."""
@@ -82,6 +84,7 @@ def test_tempered_moves_equal_reference(device):
     assert (moved > 0).all()
 
 
+@pytest.mark.opencl
 def test_float_chains_track_reference(device):
     cfg = chain_config(weight="fpi-rt", segments=12, precision="float", **OBLIQUE)
     bc = first_bc(cfg)
@@ -107,6 +110,7 @@ def test_block_choice_covers_every_pair_uniformly():
 
 # --- constraints -------------------------------------------------------------------------
 
+@pytest.mark.opencl
 @pytest.mark.parametrize("precision, length_tol, end_tol", [("float", 1e-5, 2e-5), ("double", 1e-12, 1e-11)])
 def test_every_chain_state_meets_the_constraints_after_1e5_moves(device, precision, length_tol, end_tol):
     """1e5 + 37 moves (the last re-projection 37 moves back): every chain's segments have
@@ -153,6 +157,7 @@ def _e0_chi_square(steps, bc, edges):
     return chi_square(counts, e0_bin_probabilities(bc.n_free, float(np.linalg.norm(bc.q)), edges))
 
 
+@pytest.mark.opencl
 def test_chains_reach_and_keep_the_uniform_measure(device):
     """Seeds from the dissertation's midpoint recipe are far from uniform (the χ² test
     rejects them: it has power); after 2000 crankshaft moves the e_0 of one step per chain
@@ -184,6 +189,7 @@ def test_mirror_from_one_smooth_path_reaches_the_uniform_measure():
 
 # --- estimates ----------------------------------------------------------------------------
 
+@pytest.mark.opencl
 @pytest.mark.parametrize("segments", [6, 10])
 def test_chain_mean_times_normaliser_agrees_with_generation_fpi_sw(device, segments):
     gen = solve(make_config(weight="fpi-sw", segments=segments, paths=1 << 19, seed=3), device=device)[0]
@@ -197,6 +203,7 @@ def test_chain_mean_times_normaliser_agrees_with_generation_fpi_sw(device, segme
     assert abs(z) <= Z_MAX, f"z = {z:.2f}: chain {r.value} ± {r.rel_stderr:.2%}, generation {gen.value}"
 
 
+@pytest.mark.opencl
 def test_value_is_chain_mean_times_the_normaliser(device):
     cfg = chain_config(weight="fpi-rt", segments=8, paths=40_000, chain=dict(length=1000, burn_in=100))
     r = solve(cfg, device=device)[0]
@@ -207,6 +214,7 @@ def test_value_is_chain_mean_times_the_normaliser(device):
     assert r.valid_fraction == 1.0 and r.feasible
 
 
+@pytest.mark.opencl
 def test_unit_weight_gives_the_normaliser_exactly(device):
     """W ≡ 1: every state weighs 1, so the value is K_M itself with zero spread."""
     cfg = chain_config(weight="unit", segments=12, paths=8192, chain=dict(length=256, burn_in=10))
@@ -215,6 +223,7 @@ def test_unit_weight_gives_the_normaliser_exactly(device):
     assert r.rel_stderr == 0.0 and r.extra["chain_mean"] == "1.0000e+0"
 
 
+@pytest.mark.opencl
 def test_identical_bits_for_any_launch_size_and_grouping(device):
     cfg = chain_config(weight="fpi-rt", segments=14, paths=30_000, seed=8,
                        chain=dict(length=700, burn_in=33, thinning=3, reproject_every=40))
@@ -228,6 +237,7 @@ def test_identical_bits_for_any_launch_size_and_grouping(device):
     assert all(run == runs[0] for run in runs[1:])
 
 
+@pytest.mark.opencl
 def test_seed_changes_the_numbers_and_repeats_them(device):
     cfg = chain_config(weight="fpi-rt", segments=9, paths=5000, chain=dict(length=500, burn_in=20))
     a, b = solve(cfg, device=device, seed=1)[0], solve(cfg, device=device, seed=2)[0]
@@ -235,11 +245,13 @@ def test_seed_changes_the_numbers_and_repeats_them(device):
     assert a.log10 != b.log10 and a.log10 == again.log10
 
 
+@pytest.mark.opencl
 def test_infeasible_condition_is_zero(device):
     r = solve(chain_config(segments=8, arclength=5.0, paths=1000), device=device)[0]
     assert not r.feasible and r.value == "0"
 
 
+@pytest.mark.opencl
 def test_short_runs_warn(device):
     r = solve(chain_config(weight="fpi-sw", segments=8, paths=300, chain=dict(length=1000)), device=device)[0]
     assert r.extra["chains"] == 1 and "one chain" in r.warning

@@ -8,6 +8,8 @@ from fpi_cl import solve
 from fpi_cl.studies.random_flight import CASES, flight_config, flight_paths, z_score
 from fpi_cl.model.geometry import boundary_conditions
 
+pytestmark = pytest.mark.opencl
+
 Z_MAX = 4.0              # standard errors
 
 

@@ -6,6 +6,8 @@ from tests.helpers import first_bc, make_config
 from fpi_cl import solve
 from fpi_cl.reference import reference_estimate
 
+pytestmark = pytest.mark.opencl
+
 
 @pytest.mark.parametrize("weight", ["fpi-rt", "fpi-sw", "unit"])
 def test_device_estimate_equals_reference_in_double(device, weight):

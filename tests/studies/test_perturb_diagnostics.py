@@ -104,6 +104,7 @@ def test_smooth_seed_meets_the_constraints():
     assert np.abs(steps.sum(axis=0) - bc.q).max() <= 1e-9
 
 
+@pytest.mark.opencl
 @pytest.mark.parametrize("weight, segments", [("fpi-sw", 10), ("fpi-rt", 6)])
 def test_annealed_estimate_agrees_with_generation(device, weight, segments):
     """Where generation is healthy, the annealing reference agrees with it: it is an
@@ -117,6 +118,8 @@ def test_annealed_estimate_agrees_with_generation(device, weight, segments):
     assert abs(z) <= 4.0, (z, a, gen.value)
 
 
+@pytest.mark.slow
+@pytest.mark.opencl
 def test_perturb_diagnostics_command_writes_every_part(tmp_path):
     out = tmp_path / "diag"
     result = invoke("perturb-diagnostics", CONFIG, "--out", out, "--quick")
@@ -132,6 +135,7 @@ def test_perturb_diagnostics_command_writes_every_part(tmp_path):
     assert "tau_int(log W)" in result.stdout
 
 
+@pytest.mark.opencl
 def test_perturb_coiling_command_small(tmp_path):
     result = invoke("perturb-coiling", CONFIG, "--out", tmp_path, "--segments", "6",
                      "--precision", "float", "--max-paths", "4e4", "--chains", "16", "--no-annealing")

@@ -133,6 +133,8 @@ def small_run(tmp_path_factory):
     return path, out, result
 
 
+@pytest.mark.slow
+@pytest.mark.opencl
 def test_writes_report_csv_json_and_plots(small_run):
     path, out, result = small_run
     report = (out / "validation.md").read_text()
@@ -151,6 +153,8 @@ def test_writes_report_csv_json_and_plots(small_run):
     assert not list(out.glob(".*.tmp")) and not list((out / "csv").glob(".*.tmp"))
 
 
+@pytest.mark.slow
+@pytest.mark.opencl
 def test_csv_is_the_dissertation_layout(small_run):
     _, out, _ = small_run
     rows = list(csv.reader((out / "csv" / "small_fpi-sw_generation-measure.csv").open()))
@@ -165,6 +169,8 @@ def test_csv_is_the_dissertation_layout(small_run):
     assert quad[0][2] == "0 deg rel_error" and float(quad[-1][2]) < 1e-6
 
 
+@pytest.mark.slow
+@pytest.mark.opencl
 def test_measure_estimators_agree_with_quadrature_in_every_cell(small_run):
     """The issue's acceptance criterion, CI-sized: each unbiased estimator within 4 SE of
     the quadrature in every feasible cell, and the biased ones visibly off."""
@@ -182,6 +188,7 @@ def test_measure_estimators_agree_with_quadrature_in_every_cell(small_run):
     assert max(ratios) > 2.0 and min(ratios) < 0.8
 
 
+@pytest.mark.opencl
 def test_interrupt_writes_what_finished(tmp_path, monkeypatch):
     validate = importlib.import_module("fpi_cl.studies.validation.study")
     calls = []
@@ -204,6 +211,7 @@ def test_interrupt_writes_what_finished(tmp_path, monkeypatch):
     assert len(calls) == 2
 
 
+@pytest.mark.opencl
 def test_convergence_study_writes_its_tables_and_figures(tmp_path):
     path = write(tmp_path, filename="conv.yaml", weights=["fpi-sw"], methods=["generation-measure"],
                  paths=2048, convergence=dict(paths=[512, 2048, 8192], full=[16384]))
@@ -222,6 +230,7 @@ def test_convergence_study_writes_its_tables_and_figures(tmp_path):
     assert len(record["tables"]) == 1
 
 
+@pytest.mark.opencl
 def test_study_api_without_the_cli(device, tmp_path):
     cfg = parse_validation_config({**SMALL, "weights": ["fpi-sw"], "paths": 4096,
                                    "methods": ["quadrature", "generation-measure"]}, "api")

@@ -80,6 +80,7 @@ def renderer(device):
     return Renderer(cfg, device)
 
 
+@pytest.mark.opencl
 def test_kernel_s_min_and_samples(renderer):
     """The kernel's S_min for the directions it drew equals the brute-force boundary; S
     lies in [S_min, 3 S_min]; directions are unit vectors in the receiving hemisphere."""
@@ -97,6 +98,7 @@ def test_kernel_s_min_and_samples(renderer):
     assert np.all(d["s"] <= 3.0 * d["s_min"] * (1 + 1e-6))
 
 
+@pytest.mark.opencl
 def test_cosine_directions_have_the_cosine_density(device):
     """Irradiance samples ω with density cos θ / π: cos²θ is uniform on [0, 1], so its
     mean is 1/2 and its variance 1/12 (here within 5 standard errors)."""

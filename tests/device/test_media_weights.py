@@ -57,6 +57,7 @@ def weight_renderer(device, precision, mu, eps, sigma_b):
     ("float", 0.5, 0.15, 3.0, "table"),
     ("float", 0.05, 0.075, 1.0, "series"),   # h(u, t) is not smooth enough for a table here
 ])
+@pytest.mark.opencl
 def test_device_weights_match_the_series(device, precision, mu, eps, sigma_b, method):
     if precision == "double" and not device.has_double:
         pytest.skip("no double precision on this device")
