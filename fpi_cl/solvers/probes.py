@@ -1,5 +1,6 @@
-"""Diagnostic kernels of the generation solver's build (tests and benchmarks): raw Philox
-blocks, the uniforms a path draws, and whole paths before reduction."""
+"""Diagnostic kernels of the generation solver (tests and benchmarks): raw Philox blocks,
+the uniforms a path draws, per-joint weights and whole paths before reduction. They are a
+program of their own (PROBE_PROGRAM), built with the solver's production options."""
 from __future__ import annotations
 
 import numpy as np
@@ -7,6 +8,8 @@ import numpy as np
 from fpi_cl.model.geometry import BoundaryCondition
 from fpi_cl.model.weights import weight_setup
 from fpi_cl.solvers.generation import GenerationSolver, seed_args
+
+PROBE_PROGRAM = "diagnostics/generate_probes.cl"
 
 
 class Probe:
@@ -21,7 +24,7 @@ class Probe:
     def _run(self, name, items, **args):
         # Small explicit work-groups: left to choose, PoCL may take hundreds of work-items
         # per group, each with a whole path in private memory.
-        k = self.solver.kernel(self.ws, name)
+        k = self.solver.kernel(self.ws, name, PROBE_PROGRAM)
         local = 8 if items % 8 == 0 else 1
         k(items, local, **args).wait()
 

@@ -3,46 +3,23 @@
 // when the remaining span is at most 2 (else the sample is not a path). It shares the
 // Philox draws, the joint weights, the path sink and the log-space reduction with
 // generate.cl, and its `generate` kernel has the same signature, so the host's batching,
-// reproducibility and reporting are GenerationSolver's (fpi_cl/angles.py).
+// reproducibility and reporting are GenerationSolver's (fpi_cl/solvers/angles.py).
 //
 // Per sample, under estimator measure: Δs^-3 (host) · (4π)^{N-2} · 2π/|r| · W, and 0
 // when it cannot close (averaged over all samples: unbiased for G_M); under uniform: W,
 // averaged over the samples that close (the dissertation's estimator).
 // Draws per sample: 2 per sphere step (cos θ, then φ), 1 for the circle.
 //
-// Build options: as generate.cl (the generator's plan defines are unused here but
-// paths.clh, which provides circle_steps, expects them).
+// Build options: as generate.cl (the generator's plan defines are unused here).
 #include "real.clh"
 #include "philox.clh"
-#include "frame.clh"
-#include "lens.clh"
 #include "weights.clh"
 #include "sink.clh"
-#include "paths.clh"
-#include "reduce.clh"
-
-#define ESTIMATOR_MEASURE 0
-#define ESTIMATOR_UNIFORM 1
+#include "proposals.clh"
+#include "solver.clh"
+#include "records.clh"
 
 #define LOG_4PI R(2.5310242469692907)
-
-// As in generate.cl: the host passes the same weight arguments to either program.
-#define WEIGHT_PARAM_ARGS \
-    __global const float *broad_table, const real t_scale, const int t_last, \
-    const real c0, const real inv_2eps2, const real sw_alpha
-#define WEIGHT_PARAMS_INIT {broad_table, t_scale, t_last, c0, inv_2eps2, sw_alpha}
-
-inline vec3 v3_arg(real4 v) { return v3((realv)(v.x), (realv)(v.y), (realv)(v.z)); }
-
-// A uniform direction on the sphere from two uniforms in (0, 1].
-inline vec3 sphere_dir(realv u0, realv u1)
-{
-    realv ct = R(1.0) - R(2.0) * u0;
-    realv st = sqrt(fmax(R(1.0) - ct * ct, R(0.0)));
-    realv c;
-    realv s = sincos(TWO_PI_R * u1, &c);
-    return v3(st * c, st * s, ct);
-}
 
 // Log of each lane's contribution (without the host's constant factors); -inf where the
 // sample cannot close.
@@ -55,14 +32,15 @@ inline realv angle_log_contribution(ulong first_path, uint key_lo, uint key_hi, 
     vec3 rest = q;
     for (int i = 0; i < FPI_N_FREE - 2; ++i) {
         realv u0 = draws_next(&ds), u1 = draws_next(&ds);
-        vec3 b = sphere_dir(u0, u1);
+        vec3 b = sphere_sample(u0, u1);
         path_sink_step(&sink, b);
         rest = v3_sub(rest, b);
     }
     realv d = v3_length(rest);
     maskv closes = d <= R(2.0);
     vec3 b1, b2;
-    realv log_circle = circle_steps(rest, d, R(2.0) - d, draws_next(&ds), &b1, &b2);
+    circle_sample(rest, d, R(2.0) - d, draws_next(&ds), &b1, &b2);
+    realv log_circle = -circle_log_pdf(d);
     path_sink_step(&sink, b1);
     path_sink_step(&sink, b2);
     vec3 turn = v3_sub(omega_r, sink.prev);                  // the last joint, into ω_R

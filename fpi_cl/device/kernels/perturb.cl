@@ -8,13 +8,13 @@
 // CHAIN_STREAM). Its seed is generated path c of the generation solver (stream 0), or
 // path c + a·2^40 for the first attempt a that is a valid path.
 //
-// Build options: see real.clh, paths.clh, weights.clh.
+// Build options: see real.clh, paths.clh, weights.clh, crankshaft.clh.
 #include "real.clh"
 #include "philox.clh"
-#include "frame.clh"
-#include "lens.clh"
 #include "weights.clh"
+#include "solver.clh"
 #include "crankshaft.clh"
+#include "records.clh"
 
 #define SEED_STREAM 0u
 #define CHAIN_STREAM 1u
@@ -39,13 +39,6 @@ inline void path_sink_step(SeedSink *sink, vec3 step)
 #define PATH_SINK SeedSink
 #include "paths.clh"
 
-#define WEIGHT_PARAM_ARGS \
-    __global const float *broad_table, const real t_scale, const int t_last, \
-    const real c0, const real inv_2eps2, const real sw_alpha
-#define WEIGHT_PARAMS_INIT {broad_table, t_scale, t_last, c0, inv_2eps2, sw_alpha}
-
-inline vec3 v3_arg(real4 v) { return v3((realv)(v.x), (realv)(v.y), (realv)(v.z)); }
-
 inline __global real *chain_state(__global real *state, ulong item)
 {
     return state + item * (ulong)(FPI_N_FREE * 3 * FPI_LANES);
@@ -53,10 +46,7 @@ inline __global real *chain_state(__global real *state, ulong item)
 
 inline void empty_records(__global double *records, ulong lane0, ulong stride)
 {
-    LaneRecord r;
-    r.e = (doublev)(-1.0e300);   // RECORD_EMPTY_E of reduce.clh
-    r.s = r.s2 = r.n = r.n_valid = r.n_bad = (doublev)(0.0);
-    lane_record_store(records + lane0, stride, r);
+    lane_record_store(records + lane0, stride, lane_record_empty());
 }
 
 // Seeds: the first valid generated path per lane; log-weight -inf (and seed_ok 0) for a
