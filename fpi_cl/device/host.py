@@ -125,6 +125,18 @@ class KernelHost:
         self.cl.enqueue_copy(self.device.queue, out, buf, wait_for=wait_for)
         return out
 
+    def weight_args(self, table, u_scale=0.0, t_scale=0.0, u_last=0, t_last=0, c0=0.0,
+                    inv_2eps2=0.0, sw_alpha=0.0) -> dict:
+        """WEIGHT_PARAM_ARGS of weights.clh, the one weight argument list of every program:
+        the fit's float32 table (or its buffer) and its shape (unused fields 0), the narrow term's
+        constants, FPI-SW's α."""
+        if not isinstance(table, self.cl.Buffer):
+            table = self.read_only(np.asarray(table, dtype=np.float32))
+        return {"weight_table": table,
+                "weight_u_scale": u_scale, "weight_t_scale": t_scale, "weight_u_last": u_last,
+                "weight_t_last": t_last, "weight_c0": c0, "weight_inv_2eps2": inv_2eps2,
+                "weight_sw_alpha": sw_alpha}
+
     def work_group(self, kernel: NamedKernel, wanted: Optional[int]) -> int:
         return self.device.work_group_size(kernel.kernel, wanted)
 

@@ -126,7 +126,7 @@ class MediaWeightTable:
         return out
 
     def log_joint(self, lam, t) -> np.ndarray:
-        """log K(λ, t) as the kernel computes it (media_joint_log_weight)."""
+        """log K(λ, t) as the kernel computes it (joint_log_weight_at in weights.clh)."""
         t = np.asarray(t, dtype=np.float64)
         broad = self.h(lam, t) + log_expm1(lam)
         return _log_add(self.c0 - t * self.inv_2eps2, broad)

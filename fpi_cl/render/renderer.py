@@ -29,7 +29,7 @@ from fpi_cl.model.media import Media
 from fpi_cl.model.media_weights import LAMBDA_CEILING, build_media_weight_fit
 from fpi_cl.model.records import CHUNK, pow2_at_least
 from fpi_cl.model.weights import log_joint_series, phase_norm
-from fpi_cl.solvers.generation import generator_defines, seed_args
+from fpi_cl.solvers.generation import WEIGHT_CODES, generator_defines, seed_args
 
 WEIGHT_ERROR_LIMIT = 1e-5   # docs/method.md §3: relative error of W_S
 ESS_QUANTILES = (0.0, 0.01, 0.1, 0.5, 0.9, 1.0)
@@ -186,7 +186,7 @@ class Renderer:
     def defines(self) -> dict:
         c = self.config
         d = generator_defines(c.segments, c.precision, c.midpoint, self.lanes)
-        d.update(FPI_SEGMENTS=c.segments,
+        d.update(FPI_SEGMENTS=c.segments, FPI_WEIGHT=WEIGHT_CODES["fpi-rt"],
                  FPI_COSINE=int(c.receiver.integrate == "irradiance"),
                  FPI_UNIT_WEIGHT=int(self.unit_weight),
                  FPI_ARCLENGTH_LOG=int(c.arclength.sampling == "log"),
@@ -211,9 +211,8 @@ class Renderer:
 
     def weight_args(self) -> dict:
         us, ts, ul, tl = self.weight_shape
-        return {"mw_table": self._buffers["weights"], "mw_u_scale": us, "mw_t_scale": ts,
-                "mw_u_last": ul, "mw_t_last": tl, "mw_c0": self.table.c0,
-                "mw_inv_2eps2": self.table.inv_2eps2}
+        return self.host.weight_args(self._buffers["weights"], us, ts, ul, tl, self.table.c0,
+                                     self.table.inv_2eps2)
 
     def plane_args(self) -> dict:
         p = self.plane

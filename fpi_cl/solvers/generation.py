@@ -79,9 +79,8 @@ class SolverHost:
         return args
 
     def weight_args(self, ws: WeightSetup) -> dict:
-        return {"broad_table": self.host.read_only(np.asarray(ws.table, dtype=np.float32)),
-                "t_scale": ws.t_scale, "t_last": ws.t_last, "c0": ws.c0,
-                "inv_2eps2": ws.inv_2eps2, "sw_alpha": ws.sw_alpha}
+        return self.host.weight_args(ws.table, t_scale=ws.t_scale, t_last=ws.t_last, c0=ws.c0,
+                                     inv_2eps2=ws.inv_2eps2, sw_alpha=ws.sw_alpha)
 
 
 class GenerationSolver(SolverHost):

@@ -19,7 +19,7 @@
 // bits (C = FPI_CHUNK); records merge along the canonical pairwise tree (records.clh).
 //
 // Weights (docs/method.md §3): each joint j at x_{j+1} gets K(λ(x_{j+1}), |T_{j+1} - T_j|²) with
-// λ = σ_b Δs N_p from the local σ_b (media_weights.clh), and each segment i the
+// λ = σ_b Δs N_p from the local σ_b (weights.clh), and each segment i the
 // attenuation e^{-σ_t Δs} with σ_t at its end point x_{i+1} (media.clh).
 //
 // The sample is render.clh's; the diagnostic kernels are in diagnostics/render_probes.cl
@@ -31,10 +31,10 @@
 
 __kernel void render(const ulong first_item, const ulong n_pixels, const uint items_log2,
                      const ulong spp, const uint key_lo, const uint key_hi,
-                     PLANE_ARGS, SCENE_ARGS, MEDIA_ARGS, MEDIA_WEIGHT_ARGS,
+                     PLANE_ARGS, SCENE_ARGS, MEDIA_ARGS, WEIGHT_PARAM_ARGS,
                      __global double *group_records, __local double *scratch)
 {
-    MediaWeights mw = MEDIA_WEIGHTS_INIT;
+    WeightParams wp = WEIGHT_PARAMS_INIT;
     Media md = MEDIA_INIT;
     Scene sc = SCENE_INIT;
     Record rec = record_empty();
@@ -50,7 +50,7 @@ __kernel void render(const ulong first_item, const ulong n_pixels, const uint it
                 draws_init(&ds, first, key_lo, key_hi, (uint)pixel);
                 vec3 omega;
                 realv s, s_min;
-                realv lc = render_sample(&ds, xr, &sc, &mw, &md, &omega, &s, &s_min);
+                realv lc = render_sample(&ds, xr, &sc, &wp, &md, &omega, &s, &s_min);
                 record_add_lanes(&rec, lc, first, spp);
             }
         }

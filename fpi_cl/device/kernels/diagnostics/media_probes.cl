@@ -2,16 +2,16 @@
 // fpi_cl/render/renderer.py): joint weights and coefficients at given points. Built with
 // the options of the render's render.cl.
 #include "real.clh"
-#include "media_weights.clh"
+#include "weights.clh"
 #include "media.clh"
 
 // log K(λ, t) per input pair (the weight accuracy test); count a multiple of the lanes.
 __kernel void media_joint_weights(__global const real *lambda, __global const real *t,
-                                  MEDIA_WEIGHT_ARGS, __global real *out)
+                                  WEIGHT_PARAM_ARGS, __global real *out)
 {
-    MediaWeights mw = MEDIA_WEIGHTS_INIT;
+    WeightParams wp = WEIGHT_PARAMS_INIT;
     ulong i0 = get_global_id(0) * FPI_LANES;
-    store_lanes_global(media_joint_log_weight(&mw, LANES_LOAD(lambda + i0), LANES_LOAD(t + i0)), out, i0, 1);
+    store_lanes_global(joint_log_weight_at(&wp, LANES_LOAD(lambda + i0), LANES_LOAD(t + i0)), out, i0, 1);
 }
 
 // σ_a, σ_b at points (x, y, z rows); count a multiple of the lanes.

@@ -7,9 +7,9 @@
 // 6: ω (3), S, S_min, log contribution.
 __kernel void render_samples(const ulong first, const ulong pixel, const uint key_lo,
                              const uint key_hi, PLANE_ARGS, SCENE_ARGS, MEDIA_ARGS,
-                             MEDIA_WEIGHT_ARGS, __global real *out)
+                             WEIGHT_PARAM_ARGS, __global real *out)
 {
-    MediaWeights mw = MEDIA_WEIGHTS_INIT;
+    WeightParams wp = WEIGHT_PARAMS_INIT;
     Media md = MEDIA_INIT;
     Scene sc = SCENE_INIT;
     ulong i0 = get_global_id(0) * FPI_LANES;
@@ -18,7 +18,7 @@ __kernel void render_samples(const ulong first, const ulong pixel, const uint ke
     vec3 xr = pixel_centre(pixel, columns, corner4, col_step4, row_step4);
     vec3 omega;
     realv s, s_min;
-    realv lc = render_sample(&ds, xr, &sc, &mw, &md, &omega, &s, &s_min);
+    realv lc = render_sample(&ds, xr, &sc, &wp, &md, &omega, &s, &s_min);
     __global real *row = out + i0 * 6;
     store_lanes_global(omega.x, row, 0, 6);
     store_lanes_global(omega.y, row, 1, 6);
