@@ -77,7 +77,7 @@ def records_from_log_weights(lw: np.ndarray, per_item: int) -> np.ndarray:
 
 
 def record_add(records: np.ndarray, lw: np.ndarray) -> None:
-    """In place: one log-weight lw[i] into each record i, as reduce.clh's record_add."""
+    """In place: one log-weight lw[i] into each record i, as records.clh's record_add."""
     r = records
     finite = np.isfinite(lw)
     bad = np.isnan(lw) | (np.isinf(lw) & (lw > 0))

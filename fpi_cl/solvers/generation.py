@@ -23,7 +23,7 @@ from fpi_cl.solvers.result import Result, skip_infeasible
 WEIGHT_CODES = {"unit": 0, "fpi-rt": 1, "fpi-sw": 2}
 ESTIMATOR_CODES = {"measure": 0, "uniform": 1}
 MIDPOINT_CODES = {"bridge": 0, "uniform": 1, "dissertation": 2}
-DEGENERATE_SPAN = 1e-6   # the kernels' SPAN_MIN in float (paths.clh)
+DEGENERATE_SPAN = 1e-6   # the kernels' SPAN_MIN in float (proposals.clh)
 
 
 def generator_defines(segments: int, precision: str, midpoint: str, lanes: int) -> dict:

@@ -1,7 +1,7 @@
-"""The random-flight identity study (docs/method.md §2) that tests/test_random_flight.py asserts,
+"""The random-flight identity study (docs/method.md §2) that tests/solvers/test_random_flight.py asserts,
 as a table anyone can regenerate:
 
-    .venv/bin/python -m fpi_cl.flight_study [--device D]
+    fpi-cl random-flight [--device D]     (or: python -m fpi_cl.flight_study)
 
 With W ≡ 1 the measure estimator converges to Δs^{-3} (4π)^N p_N(|q|), p_N the
 Rayleigh–Treloar density, evaluated exactly (mpmath). Each row prints the estimate, the

@@ -1,5 +1,5 @@
 """Chi-square tests (tests/chi2.py) of the render kernel's own samplers (docs/method.md §6,
-kernels/render.cl), from the device's draws (Renderer.samples): the arrival direction ω
+kernels/proposals.clh, called from render.clh), from the device's draws (Renderer.samples): the arrival direction ω
 against cos θ/π (irradiance) or 1/2π (average) on the receiving hemisphere, and
 u = (S - S_min)/(S_max - S_min) against the arclength density p(u), uniform or the
 defensive mixture of 10 % uniform and 90 % log-uniform on [1e-7, 1]. These are the

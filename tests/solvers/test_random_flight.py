@@ -1,4 +1,4 @@
-"""The random-flight identity (docs/method.md §2; the study in fpi_cl/flight_study.py): with W ≡ 1 the measure estimator converges to
+"""The random-flight identity (docs/method.md §2; the study is `fpi-cl random-flight`, fpi_cl/studies/random_flight.py): with W ≡ 1 the measure estimator converges to
 Δs^{-3} (4π)^N p_N(|q|), p_N the Rayleigh–Treloar density, evaluated exactly (mpmath).
 This is the strongest test of the generator: any error in a mass factor, a proposal
 density or a sampling formula shifts the estimate."""
