@@ -24,6 +24,7 @@ REQUIRED = {
     "crankshaft.clh": {"FPI_N_FREE": N_FREE},
     "paths.clh": PLAN,
     "generation.clh": PLAN,
+    "generate_kernel.clh": {**PLAN, "FPI_CHUNK": 16},
     "render.clh": {**PLAN, "FPI_SEGMENTS": N_FREE + 2},
 }
 

@@ -17,14 +17,14 @@
 #include "sink.clh"
 #include "proposals.clh"
 #include "solver.clh"
-#include "records.clh"
 
 #define LOG_4PI R(2.5310242469692907)
 
 // Log of each lane's contribution (without the host's constant factors); -inf where the
 // sample cannot close.
 inline realv angle_log_contribution(ulong first_path, uint key_lo, uint key_hi, uint stream,
-                                    vec3 q, vec3 omega_s, vec3 omega_r, const WeightParams *wp)
+                                    vec3 q, real root_slack, vec3 omega_s, vec3 omega_r,
+                                    const WeightParams *wp)
 {
     DrawStream ds;
     draws_init(&ds, first_path, key_lo, key_hi, stream);
@@ -51,24 +51,7 @@ inline realv angle_log_contribution(ulong first_path, uint key_lo, uint key_hi, 
     return closes ? lw : (realv)(-INFINITY);
 }
 
-// q4 = (q, N - |q|) as for generate.cl (the slack is unused here).
-__kernel void generate(const ulong first_chunk, const ulong n_paths,
-                       const uint key_lo, const uint key_hi, const uint stream,
-                       const real4 q4, const real4 omega_s4, const real4 omega_r4,
-                       WEIGHT_PARAM_ARGS,
-                       __global double *group_records, __local double *scratch)
-{
-    WeightParams wp = WEIGHT_PARAMS_INIT;
-    vec3 q = v3_arg(q4), omega_s = v3_arg(omega_s4), omega_r = v3_arg(omega_r4);
-    Record rec = record_empty();
-    ulong chunk_start = (first_chunk + get_global_id(0)) * FPI_CHUNK;
-    for (int j = 0; j < FPI_CHUNK; j += FPI_LANES) {
-        ulong first = chunk_start + (ulong)j;
-        if (first < n_paths) {
-            realv lw = angle_log_contribution(first, key_lo, key_hi, stream, q, omega_s,
-                                              omega_r, &wp);
-            record_add_lanes(&rec, lw, first, n_paths);
-        }
-    }
-    group_reduce_store(rec, scratch, group_records);
-}
+// The kernel: generate_kernel.clh's, with this program's contribution (q4 = (q, N - |q|)
+// as for generate.cl; the slack is unused here).
+#define SAMPLE_LOG_CONTRIBUTION angle_log_contribution
+#include "generate_kernel.clh"
