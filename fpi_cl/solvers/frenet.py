@@ -41,7 +41,7 @@ from fpi_cl.config.solve import SolveConfig
 from fpi_cl.errors import UserError
 from fpi_cl.model.geometry import BoundaryCondition
 from fpi_cl.model.records import record_add
-from fpi_cl.solvers.perturbation import attenuation_setup, chain_plan, chain_result, reduce_chains
+from fpi_cl.solvers.perturbation import attenuation_setup, chain_inputs, chain_result, reduce_chains
 from fpi_cl.model.frame import frame_basis
 from fpi_cl.model.weights import joint_log_weight_fn
 from fpi_cl.model.weights import path_log_weight
@@ -236,8 +236,7 @@ class FrenetRootSolver:
         skipped = skip_infeasible(bc, paths, progress)
         if skipped is not None:
             return skipped
-        plan = chain_plan(paths, self.chain)
-        ws = attenuation_setup(self.config, bc)
+        plan, ws = chain_inputs(self.config, self.chain, bc, paths)
         joint = joint_log_weight_fn(self.config, ws)
         start = time.perf_counter()
         chains = self.make_chains(bc, plan.chains, seed)

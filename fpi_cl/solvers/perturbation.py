@@ -90,6 +90,12 @@ def attenuation_setup(config: SolveConfig, bc: BoundaryCondition) -> WeightSetup
     return weight_setup(config.model_copy(update={"estimator": "uniform"}), bc)
 
 
+def chain_inputs(config: SolveConfig, chain: Optional[Chain], bc: BoundaryCondition,
+                 paths: int) -> tuple[ChainPlan, WeightSetup]:
+    """What a chain solver's run starts from: the plan of `paths` states and the weights."""
+    return chain_plan(paths, chain), attenuation_setup(config, bc)
+
+
 class ChainSet:
     """`count` consecutive chains from `first_chain` (a multiple of the lanes) on the
     device: their steps, log-weights and records, advanced by launches of moves."""
@@ -304,8 +310,7 @@ class PerturbationSolver(SolverHost):
         skipped = skip_infeasible(bc, paths, progress)
         if skipped is not None:
             return skipped
-        plan = chain_plan(paths, self.chain)
-        ws = attenuation_setup(self.config, bc)
+        plan, ws = chain_inputs(self.config, self.chain, bc, paths)
         per_set = self.chains_per_set(bc, plan.chains)
         report = _ProgressScale(progress, paths, plan.chains * plan.moves_per_chain)
         records, ok = [], []
