@@ -32,9 +32,9 @@ from functools import lru_cache
 import numpy as np
 from scipy.special import logsumexp
 
-from fpi_cl.model.weights import T_MAX, log_term_coefficients, narrow_c0, phase_norm, series_window
+from fpi_cl.model.weights import (T_MAX, TABLE_TOLERANCE, log_term_coefficients, narrow_c0, phase_norm,
+                                  series_window)
 
-TABLE_TOLERANCE = 2e-6     # max |log K_table - log K_series| (relative error of W_S)
 LAMBDA_CEILING = 1e4       # largest λ a table covers (a joint in σ_b Δs ~ 7000)
 MAX_TABLE_NODES = 1 << 21  # 8 MiB of float32
 

@@ -161,6 +161,19 @@ def fit_broad_chebyshev(lam: float, mu: float, eps: float) -> BroadChebyshev:
     return BroadChebyshev(coef, err)
 
 
+def fit_joint_weights(mu: float, eps: float, lam: Optional[float] = None,
+                      lambda_max: Optional[float] = None):
+    """The one entry to the FPI-RT fits the kernels read (weights.clh): a homogeneous
+    medium, one λ, gets build_broad_fit (joint_log_weight); media whose λ varies over
+    [0, lambda_max] get media_weights.build_media_weight_fit (joint_log_weight_at)."""
+    if (lam is None) == (lambda_max is None):
+        raise ValueError("give one of lam (a homogeneous medium) or lambda_max (media)")
+    if lam is not None:
+        return build_broad_fit(lam, mu, eps)
+    from fpi_cl.model.media_weights import build_media_weight_fit
+    return build_media_weight_fit(mu, eps, lambda_max)
+
+
 def build_broad_fit(lam: float, mu: float, eps: float, tolerance: float = TABLE_TOLERANCE):
     """The Chebyshev expansion where it meets `tolerance`, else the table. σ_b = 0 (no
     broad part) uses an empty table."""
@@ -194,7 +207,7 @@ def weight_setup(config: SolveConfig, bc: BoundaryCondition) -> WeightSetup:
     table, t_scale, t_last, c0, inv, alpha, err = np.zeros(2, np.float32), 1.0, 1, 0.0, 0.0, 0.0, None
     cheb = False
     if config.weight == "fpi-rt":
-        fit = build_broad_fit(series_lambda(m.sigma_b, ds, m.mu), m.mu, m.epsilon)
+        fit = fit_joint_weights(m.mu, m.epsilon, lam=series_lambda(m.sigma_b, ds, m.mu))
         table, err = fit.values, fit.max_error
         cheb = isinstance(fit, BroadChebyshev)
         if not cheb:

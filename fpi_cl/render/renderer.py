@@ -26,9 +26,9 @@ from fpi_cl.device.host import KernelHost, first_launch_items, reduce_rows
 from fpi_cl.errors import Interrupted, UserError
 from fpi_cl.model import records as logsum
 from fpi_cl.model.media import Media
-from fpi_cl.model.media_weights import LAMBDA_CEILING, build_media_weight_fit
+from fpi_cl.model.media_weights import LAMBDA_CEILING
 from fpi_cl.model.records import CHUNK, pow2_at_least
-from fpi_cl.model.weights import log_joint_series, phase_norm
+from fpi_cl.model.weights import fit_joint_weights, log_joint_series, phase_norm
 from fpi_cl.solvers.generation import WEIGHT_CODES, generator_defines, seed_args
 
 WEIGHT_ERROR_LIMIT = 1e-5   # docs/method.md §3: relative error of W_S
@@ -174,7 +174,7 @@ class Renderer:
                             f"{ds_max:.3g} gives λ = σ_b Δs N_p up to {lam_max:.3g}, more than "
                             f"{LAMBDA_CEILING:g}: use more segments")
         try:
-            fit = build_media_weight_fit(m.mu, m.epsilon, lam_max)
+            fit = fit_joint_weights(m.mu, m.epsilon, lambda_max=lam_max)
         except ValueError as err:
             raise UserError(f"medium: {err}") from None
         self.series_terms = fit.series_terms
