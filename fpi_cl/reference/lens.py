@@ -12,6 +12,10 @@ def lens_make(r1, r2, d, slack, tiny=1e-30):
     inv = 0.5 / np.maximum(d, tiny)
     ha = np.clip(slack * (r2 - r1 + d) * inv, 0.0, 2.0 * r1)
     hb = np.clip(slack * (r1 - r2 + d) * inv, 0.0, 2.0 * r2)
+    if r1 == r2:    # concentric equal balls: the limit d -> 0, each cap half the ball
+        concentric = d <= tiny
+        ha = np.where(concentric, 0.5 * slack, ha)
+        hb = np.where(concentric, 0.5 * slack, hb)
     return ha, hb, cap_volume(r1, ha), cap_volume(r2, hb)
 
 
