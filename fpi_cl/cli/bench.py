@@ -3,6 +3,7 @@ from __future__ import annotations
 
 import click
 
+from fpi_cl.config.solve import MAX_PATHS
 from fpi_cl.cli.common import EXIT_INTERRUPTED, Count, device_option, echo_err, segment_list
 from fpi_cl.errors import Interrupted
 
@@ -11,7 +12,7 @@ from fpi_cl.errors import Interrupted
 @device_option
 @click.option("--segments", callback=segment_list, metavar="M,M,...",
               help="Segment counts to time, e.g. 6,18,66 (default 6,18,66,258).")
-@click.option("--paths", type=Count(1), help="Paths per measurement.")
+@click.option("--paths", type=Count(1, MAX_PATHS), help="Paths per measurement.")
 @click.option("--precision", type=click.Choice(["float", "double", "both"]), default=None,
               help="Path geometry precision (default both).")
 @click.option("--format", "fmt", type=click.Choice(["table", "json"]), default="table",

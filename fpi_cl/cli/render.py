@@ -6,6 +6,7 @@ import math
 
 import click
 
+from fpi_cl.config.solve import MAX_PATHS
 from fpi_cl.cli.common import (EXIT_INTERRUPTED, Count, LazyProgress, device_option,
                                out_dir_option, seed_option)
 from fpi_cl.errors import UserError
@@ -27,7 +28,7 @@ def _nonnegative_float(ctx, param, value):
 @click.argument("configs", nargs=-1, required=True, metavar="CONFIG...")
 @device_option
 @out_dir_option("renders", "Directory for NAME.exr, NAME.png, NAME_error.exr, NAME.json (made if missing).")
-@click.option("--paths-per-pixel", type=Count(1), help="Paths per pixel (overrides the configs).")
+@click.option("--paths-per-pixel", type=Count(1, MAX_PATHS), help="Paths per pixel (overrides the configs).")
 @seed_option("configs")
 @click.pass_context
 def render_command(ctx, configs, device_spec, out_dir, paths_per_pixel, seed):

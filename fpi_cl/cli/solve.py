@@ -3,6 +3,7 @@ from __future__ import annotations
 
 import click
 
+from fpi_cl.config.solve import MAX_PATHS
 from fpi_cl.cli.common import (EXIT_INTERRUPTED, Count, LazyProgress, device_option,
                                out_file_option, seed_option)
 from fpi_cl.errors import Interrupted
@@ -21,7 +22,7 @@ def _emit(text: str, out, what: str = "") -> None:
 @click.command()
 @click.argument("config", metavar="CONFIG")
 @device_option
-@click.option("--paths", type=Count(1), help="Paths per boundary condition (overrides the config).")
+@click.option("--paths", type=Count(1, MAX_PATHS), help="Paths per boundary condition (overrides the config).")
 @seed_option("config")
 @out_file_option("Write the results to FILE (atomically) instead of stdout.")
 @click.option("--format", "fmt", type=click.Choice(["table", "json", "csv"]), default="table",

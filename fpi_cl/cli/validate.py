@@ -3,6 +3,7 @@ from __future__ import annotations
 
 import click
 
+from fpi_cl.config.solve import MAX_PATHS
 from fpi_cl.cli.common import (EXIT_INTERRUPTED, Count, LazyProgress, device_option,
                                out_dir_option, require_matplotlib, seed_option)
 from fpi_cl.errors import UserError
@@ -25,7 +26,7 @@ def _count_list(ctx, param, value):
 @out_dir_option("out/validation", "Folder for validation.md, validation.json, csv/ and the figures.",
                 file_okay=False)
 @device_option
-@click.option("--paths", type=Count(1), help="Samples per cell and Monte Carlo method (overrides the configs).")
+@click.option("--paths", type=Count(1, MAX_PATHS), help="Samples per cell and Monte Carlo method (overrides the configs).")
 @seed_option("configs")
 @click.option("--convergence-paths", callback=_count_list, metavar="N,N,...",
               help="Path counts of the convergence study (overrides the configs), e.g. 1e5,1e6,1e7.")

@@ -9,12 +9,15 @@ import math
 from pathlib import Path
 from typing import Literal, Optional
 
-import yaml
 from pydantic import BaseModel, ConfigDict, Field, ValidationError, field_validator, model_validator
 
+from fpi_cl.config.yaml_input import read_yaml  # noqa: F401  (the configs' reader)
 from fpi_cl.errors import UserError
 
 UNIT_TOLERANCE = 1e-6
+# Samples are counted in float64 records, exact up to 2^53: the most paths one boundary
+# condition (or pixel) can take.
+MAX_PATHS = 2 ** 53
 
 
 class Strict(BaseModel):
@@ -130,7 +133,7 @@ class SolveConfig(Strict):
     estimator: Literal["measure", "uniform"] = "measure"
     midpoint: Literal["bridge", "uniform", "dissertation"] = "bridge"
     segments: int = Field(66, ge=4)
-    paths: int = Field(1_000_000, ge=1)
+    paths: int = Field(1_000_000, ge=1, le=MAX_PATHS)
     seed: int = Field(1, ge=0, lt=2 ** 64)
     precision: Literal["float", "double"] = "float"
     medium: Medium = Medium()
@@ -160,6 +163,17 @@ class SolveConfig(Strict):
         return self
 
 
+class _Quoted:
+    """A bad input value as an error quotes it: its repr, cut to a few characters."""
+
+    def __init__(self, value):
+        self.value = value
+
+    def __repr__(self) -> str:
+        from fpi_cl.config.yaml_input import _quote
+        return _quote(self.value)
+
+
 def _format_error(err: ValidationError) -> str:
     e = err.errors()[0]
     loc = ".".join(str(p) for p in e["loc"])
@@ -167,7 +181,7 @@ def _format_error(err: ValidationError) -> str:
     for prefix in ("Value error, ", "Assertion failed, "):
         if msg.startswith(prefix):
             msg = msg[len(prefix):]
-    kind, got = e["type"], e.get("input")
+    kind, got = e["type"], _Quoted(e.get("input"))
     if kind == "extra_forbidden":
         msg = "unknown key"
     elif kind == "missing":
@@ -213,23 +227,6 @@ def validate_config(model, data, source: str, format_error=None):
 
 def parse_solve_config(data, source: str = "config") -> SolveConfig:
     return validate_config(SolveConfig, data, source)
-
-
-def read_yaml(path) -> dict:
-    path = Path(path)
-    try:
-        text = path.read_text()
-    except FileNotFoundError:
-        raise UserError(f"{path}: no such file") from None
-    except (IsADirectoryError, PermissionError, UnicodeDecodeError) as err:
-        raise UserError(f"{path}: cannot read ({err.__class__.__name__})") from None
-    try:
-        return yaml.safe_load(text)
-    except yaml.YAMLError as err:
-        mark = getattr(err, "problem_mark", None)
-        where = f" at line {mark.line + 1}" if mark is not None else ""
-        problem = getattr(err, "problem", None) or "invalid YAML"
-        raise UserError(f"{path}: invalid YAML{where}: {problem}") from None
 
 
 def load_solve_config(path) -> SolveConfig:

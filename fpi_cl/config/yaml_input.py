@@ -1,0 +1,149 @@
+"""Config files as YAML, read strictly and within bounds.
+
+- Scalars follow YAML 1.2's core schema, not 1.1's: `010` is ten (not octal eight),
+  `1:30` is text (not ninety), only true/false are booleans (not yes/no/on/off).
+- A key given twice in one mapping is an error, not a silent "last one wins".
+- The input is bounded before anything is built: at most MAX_BYTES of text, MAX_DEPTH
+  levels of nesting, MAX_VALUES values once aliases are expanded (an alias bomb is
+  refused in microseconds instead of hanging).
+Errors are UserError lines naming the file and line.
+"""
+from __future__ import annotations
+
+import re
+from pathlib import Path
+
+import yaml
+from yaml.constructor import ConstructorError
+from yaml.nodes import MappingNode, ScalarNode, SequenceNode
+
+from fpi_cl.errors import UserError
+
+MAX_BYTES = 1 << 20        # a config is a few hundred bytes; this is a generous bound
+MAX_DEPTH = 32
+MAX_VALUES = 100_000
+QUOTE_CHARS = 40           # at most this much of a bad value is quoted in an error
+
+_CORE_RESOLVERS = [
+    ("tag:yaml.org,2002:bool", r"^(?:true|True|TRUE|false|False|FALSE)$", "tTfF"),
+    ("tag:yaml.org,2002:int", r"^(?:[-+]?[0-9]+|0o[0-7]+|0x[0-9a-fA-F]+)$", "-+0123456789"),
+    ("tag:yaml.org,2002:float",
+     r"^(?:[-+]?(?:\.[0-9]+|[0-9]+(?:\.[0-9]*)?)(?:[eE][-+]?[0-9]+)?"
+     r"|[-+]?\.(?:inf|Inf|INF)|\.(?:nan|NaN|NAN))$", "-+0123456789."),
+    ("tag:yaml.org,2002:null", r"^(?:~|null|Null|NULL|)$", ["~", "n", "N", ""]),
+]
+
+
+class StrictLoader(yaml.SafeLoader):
+    """SafeLoader with YAML 1.2 core scalars and no duplicate keys."""
+
+
+StrictLoader.yaml_implicit_resolvers = {
+    first: [(tag, rx) for tag, rx in resolvers
+            if tag not in {t for t, _, _ in _CORE_RESOLVERS}]
+    for first, resolvers in yaml.SafeLoader.yaml_implicit_resolvers.items()
+}
+for _tag, _pattern, _first in _CORE_RESOLVERS:
+    StrictLoader.add_implicit_resolver(_tag, re.compile(_pattern), list(_first))
+
+
+def _construct_int(loader, node):
+    text = loader.construct_scalar(node)
+    return int(text, 0) if text[:2] in ("0o", "0x") else int(text, 10)
+
+
+def _construct_float(loader, node):
+    text = loader.construct_scalar(node).lower()
+    if text.endswith(".inf"):
+        return float("-inf") if text.startswith("-") else float("inf")
+    if text == ".nan":
+        return float("nan")
+    return float(text)
+
+
+def _construct_mapping(loader, node, deep=False):
+    loader.flatten_mapping(node)
+    out = {}
+    for key_node, value_node in node.value:
+        key = loader.construct_object(key_node, deep=deep)
+        try:
+            hash(key)
+        except TypeError:
+            raise ConstructorError(None, None, "a key must be a plain value", key_node.start_mark)
+        if key in out:
+            raise ConstructorError(None, None, f"duplicate key {_quote(key)}", key_node.start_mark)
+        out[key] = loader.construct_object(value_node, deep=deep)
+    return out
+
+
+StrictLoader.add_constructor("tag:yaml.org,2002:int", _construct_int)
+StrictLoader.add_constructor("tag:yaml.org,2002:float", _construct_float)
+StrictLoader.add_constructor("tag:yaml.org,2002:map", _construct_mapping)
+
+
+def _quote(value) -> str:
+    text = repr(value)
+    return text if len(text) <= QUOTE_CHARS else text[:QUOTE_CHARS - 3] + "..."
+
+
+def _check_size(root) -> None:
+    """Depth and expanded size of the node graph (aliases count every time they are used)."""
+    stack, values = [(root, 1)], 0
+    while stack:
+        node, depth = stack.pop()
+        values += 1
+        if values > MAX_VALUES:
+            raise ConstructorError(None, None, f"more than {MAX_VALUES} values once aliases are "
+                                   "expanded", node.start_mark)
+        if depth > MAX_DEPTH:
+            raise ConstructorError(None, None, f"nested more than {MAX_DEPTH} levels deep",
+                                   node.start_mark)
+        if isinstance(node, SequenceNode):
+            stack.extend((child, depth + 1) for child in node.value)
+        elif isinstance(node, MappingNode):
+            for k, v in node.value:
+                stack.extend(((k, depth + 1), (v, depth + 1)))
+        elif not isinstance(node, ScalarNode):
+            raise ConstructorError(None, None, "unexpected YAML node", node.start_mark)
+
+
+def load_yaml_text(text: str, source: str):
+    """The document in `text` (None when empty); UserError naming `source` when it is not
+    valid YAML or exceeds the bounds."""
+    if len(text) > MAX_BYTES:
+        raise UserError(f"{source}: larger than {MAX_BYTES // 1024} KiB; a config is a few lines")
+    if "\0" in text:
+        raise UserError(f"{source}: holds a NUL character; a config is text")
+    loader = StrictLoader(text)
+    try:
+        try:
+            root = loader.get_single_node()
+        except RecursionError:
+            raise UserError(f"{source}: invalid YAML: nested more than {MAX_DEPTH} levels deep") from None
+        if root is None:
+            return None
+        _check_size(root)
+        return loader.construct_document(root)
+    except yaml.YAMLError as err:
+        mark = getattr(err, "problem_mark", None)
+        where = f" at line {mark.line + 1}" if mark is not None else ""
+        problem = getattr(err, "problem", None) or "invalid YAML"
+        raise UserError(f"{source}: invalid YAML{where}: {problem}") from None
+    finally:
+        loader.dispose()
+
+
+def read_yaml(path):
+    """The YAML document in the file at `path`, read strictly (see the module's notes)."""
+    path = Path(path)
+    try:
+        if path.stat().st_size > MAX_BYTES:
+            raise UserError(f"{path}: larger than {MAX_BYTES // 1024} KiB; a config is a few lines")
+        text = path.read_text()
+    except FileNotFoundError:
+        raise UserError(f"{path}: no such file") from None
+    except (IsADirectoryError, PermissionError, UnicodeDecodeError) as err:
+        raise UserError(f"{path}: cannot read ({err.__class__.__name__})") from None
+    except (OSError, ValueError) as err:      # a NUL or an over-long name in the path itself
+        raise UserError(f"{_quote(str(path))}: cannot read ({err.__class__.__name__})") from None
+    return load_yaml_text(text, str(path))

@@ -1,0 +1,80 @@
+"""Config files are read strictly and within bounds (fpi_cl/config/yaml_input.py): each
+hostile input is one UserError line naming the file, found before anything is built."""
+from __future__ import annotations
+
+import time
+
+import pytest
+
+from fpi_cl.config.solve import MAX_PATHS, load_solve_config, parse_solve_config
+from fpi_cl.config.yaml_input import MAX_DEPTH, load_yaml_text
+from fpi_cl.errors import UserError
+
+BASE = "arclength: 12\n"
+
+
+def load(tmp_path, text, name="c.yaml"):
+    path = tmp_path / name
+    path.write_text(text)
+    return load_solve_config(path)
+
+
+def one_line_error(tmp_path, text, *words):
+    with pytest.raises(UserError) as err:
+        load(tmp_path, text)
+    message = str(err.value)
+    assert "\n" not in message and len(message) < 300, message
+    assert str(tmp_path / "c.yaml") in message
+    for w in words:
+        assert w in message, message
+    return message
+
+
+def test_a_valid_config_still_reads(tmp_path):
+    cfg = load(tmp_path, BASE + "paths: 1e6\nseed: 010\nmedium: {sigma_a: 0.1, sigma_b: 1.5e-1}\n")
+    assert cfg.paths == 1_000_000 and cfg.medium.sigma_b == pytest.approx(0.15)
+    assert cfg.seed == 10                      # YAML 1.2: decimal, not octal eight
+
+
+def test_duplicate_keys_are_errors(tmp_path):
+    one_line_error(tmp_path, BASE + "paths: 10\npaths: 20\n", "duplicate key", "'paths'", "line 3")
+    one_line_error(tmp_path, BASE + "medium: {sigma_a: 0.1, sigma_a: 0.2}\n", "duplicate key")
+
+
+def test_yaml_1_1_forms_are_not_numbers_or_booleans(tmp_path):
+    one_line_error(tmp_path, BASE + "seed: 1:30\n", "seed")           # 1.1: ninety
+    one_line_error(tmp_path, BASE + "precision: yes\n", "precision")  # 1.1: true
+    assert load_yaml_text("a: on\nb: 0x10\nc: .inf\nd: ~\n", "t") == {"a": "on", "b": 16,
+                                                                    "c": float("inf"), "d": None}
+
+
+def test_alias_bomb_is_refused_at_once(tmp_path):
+    lines = ["a0: &a0 [x, x, x, x, x, x, x, x, x, x]"]
+    for i in range(1, 10):
+        lines.append(f"a{i}: &a{i} [" + ", ".join([f"*a{i - 1}"] * 10) + "]")
+    start = time.perf_counter()
+    message = one_line_error(tmp_path, "\n".join(lines) + "\n", "values once aliases are expanded")
+    assert time.perf_counter() - start < 5.0 and len(message) < 300
+
+
+def test_deep_nesting_is_one_line(tmp_path):
+    one_line_error(tmp_path, BASE + "medium: " + "[" * 3000 + "]" * 3000 + "\n", "nested", "deep")
+    one_line_error(tmp_path, BASE + "medium: " + "[" * (MAX_DEPTH + 1) + "]" * (MAX_DEPTH + 1) + "\n",
+                   "nested")
+
+
+def test_oversized_and_binary_files(tmp_path):
+    one_line_error(tmp_path, BASE + "#" * (2 << 20) + "\n", "KiB")
+    one_line_error(tmp_path, BASE + "title: a\0b\n", "NUL")
+
+
+def test_bad_values_are_quoted_briefly(tmp_path):
+    message = one_line_error(tmp_path, BASE + "precision: " + "x" * 5000 + "\n", "precision")
+    assert "x" * 100 not in message
+
+
+@pytest.mark.parametrize("paths", [MAX_PATHS + 1, 1e19, "1e30", 10 ** 30])
+def test_paths_have_a_stated_limit(paths):
+    with pytest.raises(UserError, match=r"paths: must be <= 9007199254740992"):
+        parse_solve_config({"arclength": 12, "paths": paths})
+    assert parse_solve_config({"arclength": 12, "paths": MAX_PATHS}).paths == MAX_PATHS
