@@ -38,8 +38,8 @@ class Receiver(Strict):
     center: Vec3 = (0.0, 0.0, 10.0)
     normal: Vec3 = (0.0, 0.0, 1.0)
     up: Vec3 = (0.0, 1.0, 0.0)
-    width: float = Field(4.0, gt=0.0, allow_inf_nan=False)
-    height: float = Field(4.0, gt=0.0, allow_inf_nan=False)
+    width: float = Field(4.0, gt=0.0, allow_inf_nan=False, strict=True)
+    height: float = Field(4.0, gt=0.0, allow_inf_nan=False, strict=True)
     pixels: tuple[int, int] = (33, 33)
     integrate: Literal["irradiance", "average"] = "irradiance"
 
@@ -74,7 +74,7 @@ class Receiver(Strict):
 
 
 class Arclength(Strict):
-    max_factor: float = Field(4.0, gt=1.0, allow_inf_nan=False)
+    max_factor: float = Field(4.0, gt=1.0, allow_inf_nan=False, strict=True)
     # The density of u = (S - S_min) / (S_max - S_min): `uniform` (the dissertation's), or
     # `log`, a defensive mixture (10% uniform, 90% log-uniform on [1e-7, 1]) that puts
     # samples where G peaks, near S_min. Both are divided out: the estimate is the same.
@@ -82,7 +82,7 @@ class Arclength(Strict):
 
 
 class Transform(Strict):
-    scale: float = Field(1.0, gt=0.0, allow_inf_nan=False)
+    scale: float = Field(1.0, gt=0.0, allow_inf_nan=False, strict=True)
     translate: Vec3 = (0.0, 0.0, 0.0)
 
     _t = field_validator("translate", mode="before")(lambda cls, v: _vec(v))
@@ -91,9 +91,9 @@ class Transform(Strict):
 class SphereObject(Strict):
     type: Literal["sphere"]
     center: Vec3
-    radius: float = Field(gt=0.0, allow_inf_nan=False)
-    sigma_a: float = Field(0.0, ge=0.0, allow_inf_nan=False)
-    sigma_b: float = Field(0.0, ge=0.0, allow_inf_nan=False)
+    radius: float = Field(gt=0.0, allow_inf_nan=False, strict=True)
+    sigma_a: float = Field(0.0, ge=0.0, allow_inf_nan=False, strict=True)
+    sigma_b: float = Field(0.0, ge=0.0, allow_inf_nan=False, strict=True)
 
     _c = field_validator("center", mode="before")(lambda cls, v: _vec(v))
 
@@ -103,8 +103,8 @@ class VdbObject(Strict):
     file: str = Field(min_length=1)
     grid: str = "density"
     transform: Transform = Transform()
-    sigma_a: float = Field(0.0, ge=0.0, allow_inf_nan=False)
-    sigma_b: float = Field(0.0, ge=0.0, allow_inf_nan=False)
+    sigma_a: float = Field(0.0, ge=0.0, allow_inf_nan=False, strict=True)
+    sigma_b: float = Field(0.0, ge=0.0, allow_inf_nan=False, strict=True)
 
 
 SceneObject = Annotated[Union[SphereObject, VdbObject], Field(discriminator="type")]

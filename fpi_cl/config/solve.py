@@ -9,7 +9,7 @@ import math
 from pathlib import Path
 from typing import Literal, Optional
 
-from pydantic import BaseModel, ConfigDict, Field, ValidationError, field_validator, model_validator
+from pydantic import BaseModel, ConfigDict, Field, StrictFloat, ValidationError, field_validator, model_validator
 
 from fpi_cl.config.yaml_input import read_yaml  # noqa: F401  (the configs' reader)
 from fpi_cl.errors import UserError
@@ -48,10 +48,10 @@ def _unit(v):
 
 
 class Medium(Strict):
-    sigma_a: float = Field(0.004, ge=0.0, allow_inf_nan=False)
-    sigma_b: float = Field(0.1, ge=0.0, allow_inf_nan=False)
-    mu: float = Field(1.0, gt=0.0, allow_inf_nan=False)
-    epsilon: float = Field(0.075, gt=0.0, allow_inf_nan=False)
+    sigma_a: float = Field(0.004, ge=0.0, allow_inf_nan=False, strict=True)
+    sigma_b: float = Field(0.1, ge=0.0, allow_inf_nan=False, strict=True)
+    mu: float = Field(1.0, gt=0.0, allow_inf_nan=False, strict=True)
+    epsilon: float = Field(0.075, gt=0.0, allow_inf_nan=False, strict=True)
 
     @property
     def sigma_t(self) -> float:
@@ -67,8 +67,8 @@ class Endpoint(Strict):
 
 
 class Sweep(Strict):
-    arclength: Optional[list[float]] = None
-    receiver_angle_deg: Optional[list[float]] = None
+    arclength: Optional[list[StrictFloat]] = None
+    receiver_angle_deg: Optional[list[StrictFloat]] = None
 
     @field_validator("arclength")
     @classmethod
@@ -139,7 +139,7 @@ class SolveConfig(Strict):
     medium: Medium = Medium()
     source: Endpoint = Endpoint(position=(0, 0, 0), direction=(1, 0, 0))
     receiver: Endpoint = Endpoint(position=(10, 0, 0), direction=(1, 0, 0))
-    arclength: Optional[float] = Field(None, gt=0.0, allow_inf_nan=False)
+    arclength: Optional[float] = Field(None, gt=0.0, allow_inf_nan=False, strict=True)
     sweep: Optional[Sweep] = None
     chain: Optional[Chain] = None     # solver: perturbation only; defaults when absent
     # Tuning that never changes the numbers (results are independent of both).

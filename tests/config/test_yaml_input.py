@@ -78,3 +78,16 @@ def test_paths_have_a_stated_limit(paths):
     with pytest.raises(UserError, match=r"paths: must be <= 9007199254740992"):
         parse_solve_config({"arclength": 12, "paths": paths})
     assert parse_solve_config({"arclength": 12, "paths": MAX_PATHS}).paths == MAX_PATHS
+
+
+@pytest.mark.parametrize("bad", [{"medium": {"sigma_a": True}}, {"medium": {"sigma_b": "0.1"}},
+                                 {"arclength": "12"}, {"sweep": {"arclength": [True]}}])
+def test_numbers_must_be_numbers(bad):
+    with pytest.raises(UserError, match="must be a valid number"):
+        parse_solve_config({"arclength": 12, **bad})
+
+
+def test_render_numbers_must_be_numbers():
+    from fpi_cl.config.scene import parse_render_config
+    with pytest.raises(UserError, match="receiver.width: must be a valid number"):
+        parse_render_config({"receiver": {"width": "4"}})
