@@ -41,7 +41,7 @@ def solve(ctx, config, device_spec, paths, seed, out, fmt):
     if updates:
         cfg = parse_solve_config({**cfg.model_dump(exclude_none=True), **updates}, str(config))
     if out:
-        check_writable(out)
+        check_writable(out, inputs=[config])
     swept = bool(cfg.sweep and cfg.sweep.receiver_angle_deg)
     n_bc = len(boundary_conditions(cfg))
 

@@ -264,9 +264,14 @@ def format_rows_table(rows: list[dict]) -> str:
 
 # --- files ----------------------------------------------------------------------------
 
-def check_writable(path) -> Path:
-    """Fail before a long run, not after it, if `path` cannot be written."""
+def check_writable(path, inputs=()) -> Path:
+    """Fail before a long run, not after it, if `path` cannot be written or is one of the
+    run's `inputs` (a config written over by its own results). A link is written through."""
     path = Path(path)
+    for source in inputs:
+        if Path(source).exists() and path.exists() and os.path.samefile(source, path):
+            raise UserError(f"--out: {path} is the input file {source}; choose another name")
+    path = _through_link(path)
     parent = path.parent if str(path.parent) else Path(".")
     if path.is_dir():
         raise UserError(f"--out: {path} is a directory")
@@ -313,10 +318,16 @@ def prepare_out_dir(path) -> Path:
     return path
 
 
+def _through_link(path: Path) -> Path:
+    """A symbolic link's target (written in place of the link, which stays a link)."""
+    return Path(os.path.realpath(path)) if path.is_symlink() else path
+
+
 def write_atomic_with(path, write: Callable[[str], None], suffix: str = ".tmp") -> None:
     """`write(tmp)` writes the file at a temporary name beside `path`, which is then
-    renamed over it (the mode an ordinary open() would give); any error removes it."""
-    path = Path(path)
+    renamed over it (the mode an ordinary open() would give); any error removes it. A
+    link at `path` is written through: its target gets the new file, the link stays."""
+    path = _through_link(Path(path))
     parent = path.parent if str(path.parent) else Path(".")
     try:
         fd, tmp = tempfile.mkstemp(dir=parent, prefix=f".{path.name}.", suffix=suffix)
