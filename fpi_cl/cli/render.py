@@ -36,7 +36,9 @@ def render_command(ctx, configs, device_spec, out_dir, paths_per_pixel, seed):
     volumes (spheres, OpenVDB grids). Every config is checked before the first render
     starts; Ctrl-C keeps the renders that finished."""
     from fpi_cl.device.opencl import open_device
-    from fpi_cl.render.renderer import prepare_scene, render_scene
+    import numpy as np
+
+    from fpi_cl.render.renderer import check_device_memory, prepare_scene, render_scene
 
     scenes = [prepare_scene(path, paths_per_pixel, seed) for path in configs]
     names = {}
@@ -48,6 +50,11 @@ def render_command(ctx, configs, device_spec, out_dir, paths_per_pixel, seed):
     from fpi_cl.io.output import prepare_out_dir
     out = prepare_out_dir(out_dir)
     dev = open_device(device_spec)
+    for sc in scenes:      # every scene must fit this device before the first one renders
+        try:
+            check_device_memory(sc.media, dev, np.float64 if sc.config.precision == "double" else np.float32)
+        except UserError as err:
+            raise UserError(f"{sc.source}: {err}") from None
     done = 0
     for sc in scenes:
         cols, rows = sc.config.receiver.pixels

@@ -161,27 +161,15 @@ class Renderer:
     # --- set-up -----------------------------------------------------------------------
 
     def _setup_weights(self):
-        c = self.config
-        m = c.medium
-        corners = self.plane.corner + np.array([[0, 0], [1, 0], [0, 1], [1, 1]]) @ np.stack(
-            [self.plane.col_step * self.plane.columns, self.plane.row_step * self.plane.rows])
-        s_bound = arclength_bound(c.emitter.position, corners, c.segments)
-        ds_max = c.arclength.max_factor * s_bound / c.segments
-        self.phase_norm = phase_norm(m.mu)
-        lam_max = self.media.sigma_b_max() * ds_max * self.phase_norm
-        if lam_max > LAMBDA_CEILING:
-            raise UserError(f"objects: σ_b up to {self.media.sigma_b_max():.3g} with Δs up to "
-                            f"{ds_max:.3g} gives λ = σ_b Δs N_p up to {lam_max:.3g}, more than "
-                            f"{LAMBDA_CEILING:g}: use more segments")
-        try:
-            fit = fit_joint_weights(m.mu, m.epsilon, lambda_max=lam_max)
-        except ValueError as err:
-            raise UserError(f"medium: {err}") from None
+        m = self.config.medium
+        plan = weight_plan(self.config, self.media, self.plane)
+        fit = plan.fit
+        self.phase_norm = plan.phase_norm
         self.series_terms = fit.series_terms
         self.weight_table, self.weight_shape = fit.values, fit.shape
         self.table = fit.table
-        self.lambda_max = lam_max
-        self.weights = {**fit.summary(), "ds_max": ds_max, "mu": m.mu, "epsilon": m.epsilon}
+        self.lambda_max = plan.lambda_max
+        self.weights = {**fit.summary(), "ds_max": plan.ds_max, "mu": m.mu, "epsilon": m.epsilon}
 
     def defines(self) -> dict:
         c = self.config
@@ -195,11 +183,7 @@ class Renderer:
         return d
 
     def _upload(self):
-        arrays = self.media.kernel_arrays(self.real)
-        limit = self.device.device.max_mem_alloc_size
-        if arrays["data"].nbytes > limit:
-            raise UserError(f"objects: the VDB grids need {arrays['data'].nbytes / 2**20:.0f} MiB, "
-                            f"more than {self.device.label} allocates at once ({limit / 2**20:.0f} MiB)")
+        arrays = check_device_memory(self.media, self.device, self.real)
         bufs = {k: self.host.read_only(arrays[k]) for k in ("spheres", "grids", "dims", "data")}
         bufs["weights"] = self.host.read_only(np.asarray(self.weight_table, np.float32))
         return bufs
@@ -323,6 +307,49 @@ class Renderer:
         return RenderResult(c, run.records, est, self.device.label, seconds, dict(self.weights))
 
 
+@dataclass(frozen=True)
+class WeightPlan:
+    """The joint weights a scene needs, decided from the config and media alone."""
+    fit: object                 # media_weights.MediaWeightFit
+    lambda_max: float
+    ds_max: float
+    phase_norm: float
+
+
+def weight_plan(config: RenderConfig, media: Media, plane: ImagePlane) -> WeightPlan:
+    """λ = σ_b Δs N_p over the scene and the fit that covers it; UserError naming the cause
+    when no fit can (checked for every config before the first render starts)."""
+    m = config.medium
+    corners = plane.corner + np.array([[0, 0], [1, 0], [0, 1], [1, 1]]) @ np.stack(
+        [plane.col_step * plane.columns, plane.row_step * plane.rows])
+    s_bound = arclength_bound(config.emitter.position, corners, config.segments)
+    ds_max = config.arclength.max_factor * s_bound / config.segments
+    norm = phase_norm(m.mu)
+    sigma_b = media.sigma_b_max()
+    lam_max = sigma_b * ds_max * norm
+    if lam_max > LAMBDA_CEILING:
+        where = "medium" if sigma_b <= m.sigma_b else "objects"
+        raise UserError(f"segments: {config.segments} are too few for this scene: λ = σ_b Δs N_p "
+                        f"reaches {lam_max:.3g} > {LAMBDA_CEILING:g} (σ_b up to {sigma_b:.3g} from "
+                        f"{where}; Δs up to {ds_max:.3g} from the receiver's extent and "
+                        f"arclength.max_factor {config.arclength.max_factor:g}): use more segments")
+    try:
+        fit = fit_joint_weights(m.mu, m.epsilon, lambda_max=lam_max)
+    except ValueError as err:
+        raise UserError(f"medium: {err}") from None
+    return WeightPlan(fit, lam_max, ds_max, norm)
+
+
+def check_device_memory(media: Media, device, real) -> dict:
+    """The media's kernel arrays, once they are known to fit the device's largest buffer."""
+    arrays = media.kernel_arrays(real)
+    limit = device.device.max_mem_alloc_size
+    if arrays["data"].nbytes > limit:
+        raise UserError(f"objects: the VDB grids need {arrays['data'].nbytes / 2**20:.0f} MiB, "
+                        f"more than {device.label} allocates at once ({limit / 2**20:.0f} MiB)")
+    return arrays
+
+
 @dataclass
 class PreparedScene:
     """A validated config with its media loaded (VDB files read): what `fpi-cl render`
@@ -340,6 +367,7 @@ def prepare_scene(config, paths_per_pixel: Optional[int] = None,
         cfg = parse_render_config({**cfg.model_dump(exclude_none=True), **updates}, source or "config")
     try:
         media = Media(cfg, base)
+        weight_plan(cfg, media, ImagePlane(cfg.receiver))
     except UserError as err:
         raise UserError(f"{source}: {err}" if source else str(err)) from None
     return PreparedScene(cfg, source, media)
