@@ -30,9 +30,10 @@ def perturb_diagnostics(ctx, config, out_dir, device_spec, seed, quick):
     and the autocorrelation time of log W. M, weights, precision and the chain block come
     from CONFIG; positions, directions and sigma_a are those of C.3."""
     from fpi_cl.device.opencl import open_device
-    from fpi_cl.studies.perturbation import QUICK, Sizes, c3_overrides, run_diagnostics
+    from fpi_cl.studies.perturbation import QUICK, Sizes, c3_overrides, check_diagnostics_config, run_diagnostics
 
     cfg = _perturb_config(config, seed)
+    check_diagnostics_config(cfg, str(config))
     from fpi_cl.io.output import prepare_out_dir
     out = prepare_out_dir(out_dir)
     for note in c3_overrides(cfg):

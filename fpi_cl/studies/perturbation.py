@@ -382,9 +382,21 @@ def write_csv(path: Path, header: list[str], rows) -> None:
 
 # --- the command ------------------------------------------------------------------------
 
+MIN_DIAGNOSTIC_SEGMENTS = 5    # C.3's e_0 law needs N = M - 2 >= 3 free steps
+
+
+def check_diagnostics_config(config: SolveConfig, source: str = "config") -> None:
+    """What run_diagnostics needs of a config, checked before any of its parts runs."""
+    from fpi_cl.errors import UserError
+    if config.segments < MIN_DIAGNOSTIC_SEGMENTS:
+        raise UserError(f"{source}: segments: perturb-diagnostics needs M >= {MIN_DIAGNOSTIC_SEGMENTS} "
+                        f"(C.3's e_0 distribution needs N >= 3 free steps; got M = {config.segments})")
+
+
 def run_diagnostics(config: SolveConfig, device, out_dir, sizes: Sizes = Sizes(),
                     echo: Callable[[str], None] = print) -> dict:
     """Appendix C (C.1, C.2, C.3) and τ_int of log W; returns the summary (also written)."""
+    check_diagnostics_config(config)
     from fpi_cl.analytic.random_flight import log_normaliser
     from fpi_cl.io.output import write_atomic
     from fpi_cl.solvers.perturbation import PerturbationSolver, attenuation_setup
