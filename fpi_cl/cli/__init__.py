@@ -1,4 +1,18 @@
-"""The `fpi-cl` command."""
-from fpi_cl.cli.app import main
+"""The `fpi-cl` command. `main` is the console script: it loads the commands (numpy,
+click, pydantic: a noticeable moment) inside the same Ctrl-C handling as the commands
+themselves, so an interrupt at any time ends with one line and exit code 130."""
+import sys
+
+EXIT_INTERRUPTED = 130
+
+
+def main():
+    try:
+        from fpi_cl.cli.app import main as group
+    except KeyboardInterrupt:
+        print("interrupted", file=sys.stderr)
+        sys.exit(EXIT_INTERRUPTED)
+    group()
+
 
 __all__ = ["main"]

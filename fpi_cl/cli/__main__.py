@@ -1,3 +1,3 @@
-from fpi_cl.cli.app import main
+from fpi_cl.cli import main
 
 main()

@@ -1,0 +1,43 @@
+"""Ctrl-C at any moment of `fpi-cl solve`, the start included (imports take a moment), ends
+with one line and exit code 130, never a KeyboardInterrupt traceback."""
+from __future__ import annotations
+
+import signal
+import subprocess
+import time
+
+import pytest
+
+from tests.cli.test_cli import _script, write_config
+
+
+
+def test_ctrl_c_while_the_commands_load(monkeypatch, capsys):
+    import builtins
+
+    import fpi_cl.cli as entry
+    real_import = builtins.__import__
+
+    def interrupted(name, *args, **kwargs):
+        if name == "fpi_cl.cli.app":
+            raise KeyboardInterrupt
+        return real_import(name, *args, **kwargs)
+    monkeypatch.setattr(builtins, "__import__", interrupted)
+    with pytest.raises(SystemExit) as done:
+        entry.main()
+    assert done.value.code == 130 and capsys.readouterr().err == "interrupted\n"
+
+
+# From 0.3 s on the interpreter itself has started (a signal during its own start-up, before
+# any of fpi-cl runs, is Python's to report); the loading of the commands follows.
+@pytest.mark.opencl
+@pytest.mark.parametrize("delay", [0.3, 0.6, 1.2, 2.5])
+def test_ctrl_c_early(tmp_path, delay):
+    path = write_config(tmp_path)
+    p = subprocess.Popen(_script() + ["solve", str(path), "--paths", "1e11"],
+                         stdout=subprocess.PIPE, stderr=subprocess.PIPE, text=True)
+    time.sleep(delay)
+    p.send_signal(signal.SIGINT)
+    stdout, stderr = p.communicate(timeout=60)
+    assert p.returncode == 130, (p.returncode, stderr)
+    assert "Traceback" not in stderr and len(stderr.splitlines()) <= 2, stderr
