@@ -101,7 +101,7 @@ def make_vdb(mesh, out, voxel_size, density, grid_name, half_width):
 
 @click.command("make-cloud")
 @click.argument("out", metavar="OUT.vdb")
-@click.option("--resolution", type=Count(4, 512), default=48, show_default=True,
+@click.option("--resolution", type=Count(4, 256), default=48, show_default=True,
               help="Voxels along each axis.")
 @click.option("--seed", type=Count(0, 2 ** 63 - 1), default=1, show_default=True,
               help="Noise seed.")

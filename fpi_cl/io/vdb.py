@@ -195,10 +195,36 @@ def density_grid(values: np.ndarray, origin_ijk, transform, name: str):
     return grid
 
 
+# The largest dense grid make-vdb and make-cloud build: 256³ voxels, 64 MiB of float32 and,
+# with the float64 temporaries of the noise and the fog, about 1.5 GiB of working memory.
+MAX_GRID_VOXELS = 256 ** 3
+FLOAT32_MAX = float(np.finfo(np.float32).max)
+
+
+def check_grid_size(counts, key: str) -> None:
+    """Refuse, before allocating, a dense grid of more than MAX_GRID_VOXELS voxels."""
+    voxels = 1
+    for n in counts:
+        voxels *= max(int(n), 1)
+    if voxels > MAX_GRID_VOXELS:
+        dims = " x ".join(str(int(n)) for n in counts)
+        raise UserError(f"{key}: the grid would be {dims} = {voxels:.3g} voxels, more than the "
+                        f"{MAX_GRID_VOXELS:.3g} ({round(MAX_GRID_VOXELS ** (1 / 3))}³) allowed")
+
+
+def check_density(density: float) -> None:
+    if not 0.0 <= density <= FLOAT32_MAX:
+        raise UserError(f"--density: must be between 0 and {FLOAT32_MAX:.4g} (a grid holds float32; "
+                        f"got {density:g})")
+
+
 def mesh_to_fog(points: np.ndarray, triangles: np.ndarray, voxel_size: float,
                 density: float = 1.0, half_width: float = 3.0, name: str = "density"):
     """A fog-volume FloatGrid of the closed mesh: `density` inside, 0 outside."""
     import pyopenvdb as vdb
+    check_density(density)
+    extent = np.ptp(np.asarray(points, np.float64), axis=0) / float(voxel_size) + 2.0 * half_width + 2.0
+    check_grid_size(np.ceil(extent), "--voxel-size")
     transform = vdb.createLinearTransform(voxelSize=float(voxel_size))
     sdf = vdb.FloatGrid.createLevelSetFromPolygons(
         np.ascontiguousarray(points, np.float32), triangles=np.ascontiguousarray(triangles, np.int32),
@@ -227,6 +253,7 @@ def cloud_values(resolution: int = 48, seed: int = 1) -> np.ndarray:
     """A smooth, lumpy cloud in [0, 1] filling about a ball of radius 0.8 of the cube
     [-1, 1]³ sampled at `resolution`³ voxel centres: fractal value noise (3 octaves)
     displacing a radial falloff, through a smoothstep."""
+    check_grid_size((resolution,) * 3, "--resolution")
     rng = np.random.default_rng(seed)
     shape = (resolution,) * 3
     noise = sum(_smooth_noise(rng, shape, cells) * amp
@@ -243,6 +270,7 @@ def cloud_grid(resolution: int = 48, seed: int = 1, density: float = 1.0, name: 
     """The cloud as a grid spanning world [-1, 1]³ (voxel size 2 / resolution), centred
     on the origin: place it with a render config's transform."""
     import pyopenvdb as vdb
+    check_density(density)
     voxel = 2.0 / resolution
     transform = vdb.createLinearTransform(voxelSize=voxel)
     # Voxel i (from cloud_first_index) is centred at world (i + 1/2) · voxel.
