@@ -15,7 +15,7 @@ from typing import Annotated, Literal, Optional, Union
 import numpy as np
 from pydantic import Field, ValidationError, field_validator, model_validator
 
-from fpi_cl.config.solve import (MAX_PATHS, Medium, Strict, _format_error, _integer, _power_of_two, _unit, _vector, read_yaml,
+from fpi_cl.config.solve import (MAX_PATHS, MAX_SEGMENTS, Medium, Strict, _format_error, _integer, _power_of_two, _unit, _vector, read_yaml,
                      validate_config)
 
 Vec3 = tuple[float, float, float]
@@ -122,7 +122,7 @@ class Output(Strict):
 
 
 class RenderConfig(Strict):
-    segments: int = Field(66, ge=5)
+    segments: int = Field(66, ge=5, le=MAX_SEGMENTS)
     paths_per_pixel: int = Field(20000, ge=1, le=MAX_PATHS)
     seed: int = Field(1, ge=0, lt=2 ** 64)
     precision: Literal["float", "double"] = "float"

@@ -18,6 +18,9 @@ UNIT_TOLERANCE = 1e-6
 # Samples are counted in float64 records, exact up to 2^53: the most paths one boundary
 # condition (or pixel) can take.
 MAX_PATHS = 2 ** 53
+# The generator's plan is compiled into every kernel (one entry per node, a path's steps
+# in private memory): build time and memory grow with M. 2^14 segments build in seconds.
+MAX_SEGMENTS = 1 << 14
 
 
 class Strict(BaseModel):
@@ -132,7 +135,7 @@ class SolveConfig(Strict):
     weight: Literal["fpi-rt", "fpi-sw", "unit"] = "fpi-rt"
     estimator: Literal["measure", "uniform"] = "measure"
     midpoint: Literal["bridge", "uniform", "dissertation"] = "bridge"
-    segments: int = Field(66, ge=4)
+    segments: int = Field(66, ge=4, le=MAX_SEGMENTS)
     paths: int = Field(1_000_000, ge=1, le=MAX_PATHS)
     seed: int = Field(1, ge=0, lt=2 ** 64)
     precision: Literal["float", "double"] = "float"
@@ -193,8 +196,10 @@ def _format_error(err: ValidationError) -> str:
               "less_than_equal": "<="}[kind]
         limit = next(iter(e.get("ctx", {}).values()), "?")
         msg = f"must be {op} {limit} (got {got!r})"
-        if loc == "segments":
+        if loc == "segments" and op == ">=":
             msg += ": M < 4 leaves no path space"
+        elif loc == "segments":
+            msg += ": the generator's plan is compiled into the kernels"
     elif kind in ("model_type", "dict_type", "model_attributes_type"):
         msg = f"must be a mapping of keys (got {got!r})"
     elif kind.endswith("_type") or kind.endswith("_parsing"):

@@ -19,7 +19,7 @@ from typing import Literal, Optional
 
 from pydantic import Field, field_validator, model_validator
 
-from fpi_cl.config.solve import (MAX_PATHS, Endpoint, Medium, Strict, Sweep, _integer, config_mapping, parse_solve_config,
+from fpi_cl.config.solve import (MAX_PATHS, MAX_SEGMENTS, Endpoint, Medium, Strict, Sweep, _integer, config_mapping, parse_solve_config,
                      read_yaml, validate_config)
 from fpi_cl.errors import UserError
 
@@ -70,7 +70,7 @@ class Convergence(Strict):
 class ValidationConfig(Strict):
     name: Optional[str] = Field(None, pattern=r"^[A-Za-z0-9_.-]+$")   # file prefix; default: the file's stem
     title: Optional[str] = None
-    segments: int = Field(ge=4)
+    segments: int = Field(ge=4, le=MAX_SEGMENTS)
     paths: int = Field(1_000_000, ge=1, le=MAX_PATHS)
     seed: int = Field(1, ge=0, lt=2 ** 64)
     precision: Literal["float", "double"] = "float"

@@ -91,3 +91,12 @@ def test_render_numbers_must_be_numbers():
     from fpi_cl.config.scene import parse_render_config
     with pytest.raises(UserError, match="receiver.width: must be a valid number"):
         parse_render_config({"receiver": {"width": "4"}})
+
+
+def test_segments_have_a_stated_limit():
+    from fpi_cl.config.scene import parse_render_config
+    from fpi_cl.config.solve import MAX_SEGMENTS
+    for parse, base in ((parse_solve_config, {"arclength": 1e8}), (parse_render_config, {})):
+        with pytest.raises(UserError, match=r"segments: must be <= 16384 .*compiled into the kernels"):
+            parse({**base, "segments": 10 ** 7})
+    assert parse_solve_config({"arclength": 1e5, "segments": MAX_SEGMENTS}).segments == MAX_SEGMENTS
