@@ -62,22 +62,32 @@ def log_term_coefficients(k: np.ndarray, lam: float, mu: float, eps: float):
     return k_log_lam - gammaln(k + 1.0) - 1.5 * np.log(2.0 * np.pi * a), a
 
 
-def _log_terms(t: np.ndarray, lam: float, mu: float, eps: float, first: int) -> np.ndarray:
+SERIES_CHUNK = 1 << 22   # (t, k) terms held at once: ~32 MiB, whatever the table and λ
+
+
+def _log_series_sum(t, lam: float, mu: float, eps: float, first: int) -> np.ndarray:
+    """log Σ_{k >= first} of the series' terms at each t (rows of t summed independently,
+    a chunk of rows at a time so that memory stays bounded for large tables and λ)."""
+    t = np.asarray(t, dtype=np.float64).ravel()
     coef, a = log_term_coefficients(series_window(lam, first), lam, mu, eps)
-    return coef[None, :] - np.asarray(t, dtype=np.float64).reshape(-1, 1) / (2.0 * a[None, :])
+    rows = max(1, SERIES_CHUNK // coef.size)
+    out = np.empty(t.size)
+    for s in range(0, t.size, rows):
+        out[s:s + rows] = logsumexp(coef[None, :] - t[s:s + rows, None] / (2.0 * a[None, :]), axis=1)
+    return out
 
 
 def log_joint_series(x, lam: float, mu: float, eps: float) -> np.ndarray:
     """log K(x) = log Σ_{k>=0} (λ^k/k!) (2π a_k)^{-3/2} e^{-x²/(2 a_k)}, exact to double rounding."""
     x = np.asarray(x, dtype=np.float64)
-    return logsumexp(_log_terms(x.ravel() ** 2, lam, mu, eps, 0), axis=1).reshape(x.shape)
+    return _log_series_sum(x.ravel() ** 2, lam, mu, eps, 0).reshape(x.shape)
 
 
 def log_broad_series(t, lam: float, mu: float, eps: float) -> np.ndarray:
     t = np.asarray(t, dtype=np.float64)
     if lam <= 0.0:
         return np.full(t.shape, -np.inf)
-    return logsumexp(_log_terms(t.ravel(), lam, mu, eps, 1), axis=1).reshape(t.shape)
+    return _log_series_sum(t, lam, mu, eps, 1).reshape(t.shape)
 
 
 def narrow_c0(eps: float) -> float:
