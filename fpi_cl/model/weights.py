@@ -29,7 +29,11 @@ CHEB_COEFFS = 17     # degree 16; the kernel's Clenshaw loop has this many terms
 
 
 def phase_norm(mu: float) -> float:
-    return math.sqrt(math.pi * mu / 2.0) / -math.expm1(-2.0 / mu)
+    """N_p = sqrt(π μ / 2) / (1 - e^{-2/μ}); inf where it leaves float range (huge μ)."""
+    try:
+        return math.sqrt(math.pi * mu / 2.0) / -math.expm1(-2.0 / mu)
+    except OverflowError:
+        return math.inf
 
 
 def series_lambda(sigma_b: float, ds: float, mu: float) -> float:
@@ -209,6 +213,23 @@ class WeightSetup:
     @property
     def defines(self) -> dict:
         return {"FPI_BROAD_CHEB": CHEB_COEFFS} if self.chebyshev else {}
+
+
+def check_weight_range(config: SolveConfig, bcs) -> None:
+    """Refuse, before the first condition runs, a solve whose FPI-RT joints no fit covers:
+    λ = σ_b Δs N_p beyond LAMBDA_CEILING (the renders' bound; large λ, μ or S/M)."""
+    from fpi_cl.errors import UserError
+    from fpi_cl.model.media_weights import LAMBDA_CEILING
+    if config.weight != "fpi-rt" or not bcs:
+        return
+    m = config.medium
+    norm = phase_norm(m.mu)
+    ds = max(bc.ds for bc in bcs)
+    lam = m.sigma_b * ds * norm
+    if not lam <= LAMBDA_CEILING:
+        raise UserError(f"medium: λ = σ_b Δs N_p = {lam:.3g} exceeds {LAMBDA_CEILING:g} (σ_b "
+                        f"{m.sigma_b:g}, μ {m.mu:g}, Δs = S/M up to {ds:.3g}): use more segments, "
+                        "a smaller arclength, σ_b or μ")
 
 
 def weight_setup(config: SolveConfig, bc: BoundaryCondition) -> WeightSetup:

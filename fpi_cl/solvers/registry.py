@@ -8,6 +8,7 @@ from typing import Callable, Optional
 from fpi_cl.config.solve import SolveConfig, load_solve_config, parse_solve_config
 from fpi_cl.errors import Interrupted, UserError
 from fpi_cl.model.geometry import boundary_conditions
+from fpi_cl.model.weights import check_weight_range
 from fpi_cl.solvers.angles import AngleIntegrationSolver
 from fpi_cl.solvers.frenet import FrenetRootSolver
 from fpi_cl.solvers.generation import GenerationSolver
@@ -50,9 +51,11 @@ def solve(config, device=None, paths: Optional[int] = None, seed: Optional[int] 
         cfg = parse_solve_config({**cfg.model_dump(exclude_none=True), **updates})
     dev = device if isinstance(device, Device) else open_device(device)
     results: list[Result] = []
+    bcs = boundary_conditions(cfg)
+    check_weight_range(cfg, bcs)
     try:
         solver = solver_class(cfg.solver)(cfg, dev)
-        for bc in boundary_conditions(cfg):
+        for bc in bcs:
             results.append(solver.run(bc, cfg.paths, cfg.seed, progress))
     except KeyboardInterrupt:
         raise Interrupted(results) from None
