@@ -37,6 +37,8 @@ def read_obj(path: Path):
                 continue
             try:
                 if parts[0] == "v":
+                    if len(parts) < 4:
+                        raise ValueError("a vertex needs x, y and z")
                     points.append([float(x) for x in parts[1:4]])
                 elif parts[0] == "f":
                     idx = [int(p.split("/")[0]) for p in parts[1:]]
@@ -61,18 +63,34 @@ def read_ply(path: Path):
     header = data[:end].decode("ascii", "replace").splitlines()
     body = data[data.index(b"\n", end) + 1:]
     fmt, elements = None, []
-    for line in header[1:]:
+    for line_no, line in enumerate(header[1:], 2):
         w = line.split()
         if not w or w[0] in ("comment", "obj_info"):
             continue
-        if w[0] == "format":
-            fmt = w[1]
-        elif w[0] == "element":
-            elements.append((w[1], int(w[2]), []))
-        elif w[0] == "property" and elements:
-            elements[-1][2].append(tuple(w[1:]))
+        try:
+            if w[0] == "format":
+                fmt = w[1]
+            elif w[0] == "element":
+                count = int(w[2])
+                if count < 0:
+                    raise ValueError
+                elements.append((w[1], count, []))
+            elif w[0] == "property" and elements:
+                prop = tuple(w[1:])
+                types = prop[1:3] if prop[0] == "list" else prop[:1]
+                if len(prop) < (4 if prop[0] == "list" else 2) or any(k not in _PLY_TYPES for k in types):
+                    raise ValueError
+                elements[-1][2].append(prop)
+        except (IndexError, ValueError):
+            raise UserError(f"{path}: header line {line_no}: cannot read {' '.join(w)[:40]!r}") from None
     if fmt not in ("ascii", "binary_little_endian", "binary_big_endian"):
         raise UserError(f"{path}: unknown PLY format {fmt!r}")
+    # Every row takes at least one token or byte: a count the file cannot hold is refused
+    # before a loop over it starts.
+    room = len(body)
+    for name, count, props in elements:
+        if props and count > room:
+            raise UserError(f"{path}: element {name[:40]!r} claims {count} rows, more than the file holds")
     order = "<" if fmt == "binary_little_endian" else ">"
     points, faces = None, []
     tokens = body.decode("ascii", "replace").split() if fmt == "ascii" else None
@@ -106,7 +124,7 @@ def read_ply(path: Path):
             elif name == "face":
                 key = "vertex_indices" if rows and "vertex_indices" in rows[0] else "vertex_index"
                 faces = [r[key] for r in rows]
-    except (IndexError, KeyError, struct.error, ValueError):
+    except (IndexError, KeyError, struct.error, ValueError, OverflowError):
         raise UserError(f"{path}: truncated or malformed PLY data") from None
     if points is None:
         raise UserError(f"{path}: no vertex element")
