@@ -55,8 +55,9 @@ class Medium(Strict):
     sigma_b: float = Field(0.1, ge=0.0, allow_inf_nan=False, strict=True)
     mu: float = Field(1.0, gt=0.0, allow_inf_nan=False, strict=True)
     # Float directions resolve turns of ~1e-7 rad: a narrower unscattered joint cannot be
-    # represented (1/(2ε²) must also stay inside float range).
-    epsilon: float = Field(0.075, ge=1e-5, allow_inf_nan=False, strict=True)
+    # represented (1/(2ε²) must also stay inside float range); beyond 100 the narrow term is
+    # flat on the sphere (and ε² would leave float range).
+    epsilon: float = Field(0.075, ge=1e-5, le=100.0, allow_inf_nan=False, strict=True)
 
     @property
     def sigma_t(self) -> float:
