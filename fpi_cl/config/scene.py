@@ -110,6 +110,9 @@ class VdbObject(Strict):
 SceneObject = Annotated[Union[SphereObject, VdbObject], Field(discriminator="type")]
 
 
+MAX_NAME_BYTES = 200
+
+
 class Output(Strict):
     name: str = "render"
 
@@ -117,7 +120,12 @@ class Output(Strict):
     @classmethod
     def _plain(cls, v):
         if not v or v in (".", "..") or "/" in v or "\\" in v or v.startswith("."):
-            raise ValueError(f"must be a plain file name without directories (got {v!r})")
+            raise ValueError(f"must be a plain file name without directories (got {v[:40]!r})")
+        if any(ord(c) < 32 for c in v):
+            raise ValueError("must not hold control characters (NUL, newline, ...)")
+        if len(v.encode("utf-8")) > MAX_NAME_BYTES:
+            raise ValueError(f"must be at most {MAX_NAME_BYTES} bytes long (NAME_error.exr and a "
+                             "temporary name must fit a file system's 255)")
         return v
 
 

@@ -264,10 +264,23 @@ def format_rows_table(rows: list[dict]) -> str:
 
 # --- files ----------------------------------------------------------------------------
 
+MAX_NAME_BYTES = 200      # a file name, with room for the temporary name beside it (255)
+
+
+def check_name(path: Path, key: str = "--out") -> None:
+    """Names a file system cannot hold, refused before any work (one line, not OSError)."""
+    text = str(path)
+    if "\0" in text or any(ord(c) < 32 for c in text):
+        raise UserError(f"{key}: the path holds control characters (NUL, newline, ...)")
+    if any(len(part.encode("utf-8")) > MAX_NAME_BYTES for part in path.parts):
+        raise UserError(f"{key}: a name in the path is longer than {MAX_NAME_BYTES} bytes")
+
+
 def check_writable(path, inputs=()) -> Path:
     """Fail before a long run, not after it, if `path` cannot be written or is one of the
     run's `inputs` (a config written over by its own results). A link is written through."""
     path = Path(path)
+    check_name(path)
     for source in inputs:
         if Path(source).exists() and path.exists() and os.path.samefile(source, path):
             raise UserError(f"--out: {path} is the input file {source}; choose another name")
@@ -307,6 +320,7 @@ def prepare_out_dir(path) -> Path:
     """The --out folder, created if needed; fails (one line) before a long run when it is
     not a folder or cannot be written."""
     path = Path(path)
+    check_name(path)
     if path.exists() and not path.is_dir():
         raise UserError(f"--out: {path} is not a directory")
     try:
