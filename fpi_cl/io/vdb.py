@@ -305,7 +305,18 @@ def write_grid(path, grid) -> None:
     parent = path.parent if str(path.parent) else Path(".")
     if not parent.is_dir():
         raise UserError(f"{path}: directory {parent} does not exist")
-    write_atomic_with(path, lambda tmp: vdb.write(tmp, grids=[grid]), suffix=".vdb")
+    def write_and_verify(tmp: str) -> None:
+        # OpenVDB reports no error when the disk fills: read the file back before it
+        # replaces anything, so a short write is an error, not a zero-byte "success".
+        vdb.write(tmp, grids=[grid])
+        try:
+            back = vdb.readAll(tmp)[0]
+            ok = len(back) == 1 and back[0].activeVoxelCount() == grid.activeVoxelCount()
+        except Exception:       # OpenVDB raises its own C++ exception types
+            ok = False
+        if not ok:
+            raise UserError(f"{path}: the written grid does not read back (is the disk full?)")
+    write_atomic_with(path, write_and_verify, suffix=".vdb")
 
 
 def default_voxel_size(points: np.ndarray) -> float:
