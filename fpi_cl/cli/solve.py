@@ -4,7 +4,7 @@ from __future__ import annotations
 import click
 
 from fpi_cl.config.solve import MAX_PATHS
-from fpi_cl.cli.common import (EXIT_INTERRUPTED, Count, LazyProgress, device_option,
+from fpi_cl.cli.common import (EXIT_INTERRUPTED, Count, LazyProgress, device_option, interrupts_deferred,
                                out_file_option, seed_option)
 from fpi_cl.errors import Interrupted
 
@@ -58,18 +58,23 @@ def solve(ctx, config, device_spec, paths, seed, out, fmt):
         dev = open_device(device_spec)
         results = run_solve(cfg, device=dev, progress=progress)
     except (Interrupted, KeyboardInterrupt) as err:
-        progress.close()
-        finished = err.finished if isinstance(err, Interrupted) else []
-        if finished:
-            _emit(render(finished, dev), out)      # the note below says where
-            click.echo(f"interrupted: {len(finished)} of {n_bc} conditions finished "
-                       f"({'written to ' + str(out) if out else 'shown above'})", err=True)
-        else:
-            click.echo("interrupted before any condition finished: nothing written", err=True)
+        with interrupts_deferred():          # a burst of Ctrl-C keeps what finished
+            progress.close()
+            finished = err.finished if isinstance(err, Interrupted) else []
+            if finished:
+                _emit(render(finished, dev), out)      # the note below says where
+                click.echo(f"interrupted: {len(finished)} of {n_bc} conditions finished "
+                           f"({'written to ' + str(out) if out else 'shown above'})", err=True)
+            else:
+                click.echo("interrupted before any condition finished: nothing written", err=True)
         ctx.exit(EXIT_INTERRUPTED)
     finally:
         progress.close()
-    _emit(render(results, dev), out, f"{len(results)} results")
+    with interrupts_deferred() as caught:
+        _emit(render(results, dev), out, f"{len(results)} results")
+    if caught:
+        click.echo("interrupted while writing: the results above are complete", err=True)
+        ctx.exit(EXIT_INTERRUPTED)
 
 
 COMMANDS = [solve]

@@ -4,7 +4,7 @@ from __future__ import annotations
 import click
 
 from fpi_cl.config.solve import MAX_PATHS
-from fpi_cl.cli.common import (EXIT_INTERRUPTED, Count, LazyProgress, device_option,
+from fpi_cl.cli.common import (EXIT_INTERRUPTED, Count, LazyProgress, device_option, interrupts_deferred,
                                out_dir_option, require_matplotlib, seed_option)
 from fpi_cl.errors import UserError
 
@@ -73,12 +73,15 @@ def validate(ctx, configs, out_dir, device_spec, paths, seed, convergence_paths,
                 break
     finally:
         progress.close()
-    write_outputs(studies, out_dir, command, __version__, echo=lambda m: click.echo(m, err=True))
+    # The report is one set (CSVs, figures, validation.md, validation.json): a Ctrl-C while
+    # it is written waits for the set to be complete.
+    with interrupts_deferred() as caught:
+        write_outputs(studies, out_dir, command, __version__, echo=lambda m: click.echo(m, err=True))
     from fpi_cl.studies.validation.report import summary_text
     for study in studies:
         for line in summary_text(study):
             click.echo(line)
-    if studies and studies[-1].interrupted:
+    if caught or (studies and studies[-1].interrupted):
         click.echo("interrupted: the report shows the runs that finished", err=True)
         ctx.exit(EXIT_INTERRUPTED)
 
