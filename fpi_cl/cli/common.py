@@ -7,14 +7,13 @@ finished and exits 130. Anything else is a bug and keeps its traceback.
 """
 from __future__ import annotations
 
-import signal
 import sys
-from contextlib import contextmanager
 import time
 
 import click
 
 from fpi_cl.errors import UserError
+from fpi_cl.io.output import interrupts_deferred  # noqa: F401  (the commands use it from here)
 
 EXIT_USAGE = 2
 EXIT_INTERRUPTED = 130          # 128 + SIGINT, as shells report it
@@ -175,20 +174,3 @@ def require_matplotlib(prefix: str = "") -> None:
         import matplotlib  # noqa: F401
     except ImportError:
         raise UserError(f"{prefix}plots need matplotlib (pip install matplotlib, or make setup)") from None
-
-
-@contextmanager
-def interrupts_deferred():
-    """Ctrl-C inside the block waits for its end: writing results (or the partial results
-    of a first Ctrl-C) must not be cut short by a second one. Yields a list that holds
-    True when an interrupt came meanwhile; the previous handler is back afterwards."""
-    caught = []
-    try:
-        previous = signal.signal(signal.SIGINT, lambda signum, frame: caught.append(True))
-    except ValueError:          # not the main thread: signals cannot be handled here
-        yield caught
-        return
-    try:
-        yield caught
-    finally:
-        signal.signal(signal.SIGINT, previous)

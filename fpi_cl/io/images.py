@@ -19,7 +19,7 @@ from pathlib import Path
 import numpy as np
 
 from fpi_cl.errors import UserError
-from fpi_cl.io.output import jsonable
+from fpi_cl.io.output import interrupts_deferred, jsonable
 
 SCALE_ATTRIBUTE = "fpi_cl:log10_scale"
 FLOAT_TINY_LOG10 = -44.85        # below this float32 is 0 (with denormals, 1.4e-45)
@@ -109,14 +109,17 @@ class OutputSet:
         return path
 
     def commit(self) -> list[Path]:
+        """Rename the set into place in the order it was written (a render's sidecar last,
+        so a set is complete once NAME.json is there); a Ctrl-C meanwhile waits for the end."""
         umask = os.umask(0)
         os.umask(umask)
         done = []
-        for tmp, path in self._pending:
-            os.chmod(tmp, 0o666 & ~umask)
-            os.replace(tmp, path)
-            done.append(path)
-        self._pending = []
+        with interrupts_deferred():      # a Ctrl-C in these few renames is not acted on
+            for tmp, path in self._pending:
+                os.chmod(tmp, 0o666 & ~umask)
+                os.replace(tmp, path)
+                done.append(path)
+            self._pending = []
         return done
 
     def discard(self) -> None:

@@ -7,7 +7,9 @@ import io
 import json
 import math
 import os
+import signal
 import tempfile
+from contextlib import contextmanager
 from pathlib import Path
 from typing import Callable, Iterable, Optional
 
@@ -367,3 +369,20 @@ def write_atomic_with(path, write: Callable[[str], None], suffix: str = ".tmp") 
         if isinstance(err, OSError):
             raise UserError(f"{path}: cannot write ({err.strerror or err.__class__.__name__})") from None
         raise
+
+
+@contextmanager
+def interrupts_deferred():
+    """Ctrl-C inside the block waits for its end: writing results (or the partial results
+    of a first Ctrl-C) must not be cut short by a second one. Yields a list that holds
+    True when an interrupt came meanwhile; the previous handler is back afterwards."""
+    caught = []
+    try:
+        previous = signal.signal(signal.SIGINT, lambda signum, frame: caught.append(True))
+    except ValueError:          # not the main thread: signals cannot be handled here
+        yield caught
+        return
+    try:
+        yield caught
+    finally:
+        signal.signal(signal.SIGINT, previous)
