@@ -12,6 +12,7 @@ import yaml
 
 from fpi_cl.errors import UserError
 from fpi_cl.config.solve import parse_solve_config
+from tests.fuzz import mutate
 from tests.helpers import invoke
 
 pytestmark = pytest.mark.opencl
@@ -27,36 +28,11 @@ HOSTILE = [None, "", "x", -1, 0, 1, 3, 7, 0.5, 1e300, -1e300, float("nan"), floa
            "generation", "unit", "fpi-sw", "double", "uniform", "dissertation", 12.5, 1e-300]
 
 
-def _paths(d, prefix=()):
-    for k, v in d.items():
-        yield prefix + (k,)
-        if isinstance(v, dict):
-            yield from _paths(v, prefix + (k,))
-
-
-def mutate(rng):
-    data = json.loads(json.dumps(BASE))
-    for _ in range(int(rng.integers(1, 4))):
-        keys = list(_paths(data))
-        path = keys[int(rng.integers(len(keys)))]
-        parent = data
-        for k in path[:-1]:
-            parent = parent[k]
-        kind = rng.integers(5)
-        if kind == 0:
-            parent.pop(path[-1], None)
-        elif kind == 1:
-            parent["unknown_" + str(rng.integers(9))] = 1
-        else:
-            parent[path[-1]] = HOSTILE[int(rng.integers(len(HOSTILE)))]
-    return data
-
-
 def test_mutated_configs(tmp_path):
     rng = np.random.default_rng(2026)
     seen = {"bad": 0, "ran": 0, "valid_not_run": 0}
     for case in range(300):
-        data = mutate(rng)
+        data = mutate(BASE, HOSTILE, rng)
         path = tmp_path / f"c{case}.yaml"
         path.write_text(yaml.safe_dump(data))
         out = tmp_path / f"r{case}.json"
