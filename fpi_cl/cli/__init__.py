@@ -9,7 +9,14 @@ EXIT_INTERRUPTED = 130
 def main():
     try:
         from fpi_cl.cli.app import main as group
-    except KeyboardInterrupt:
+    except BaseException as err:
+        # A Ctrl-C, or the ImportError numpy makes of one during its import.
+        interrupted, seen = False, err
+        while seen is not None and not interrupted:
+            interrupted = isinstance(seen, KeyboardInterrupt)
+            seen = seen.__cause__ or seen.__context__
+        if not interrupted:
+            raise
         print("interrupted", file=sys.stderr)
         sys.exit(EXIT_INTERRUPTED)
     group()

@@ -58,7 +58,24 @@ class FpiGroup(click.Group):
             # Ctrl-C outside the parts that handle it themselves.
             click.echo("interrupted", err=True)
             sys.exit(EXIT_INTERRUPTED)
+        except ImportError as err:
+            if not caused_by_interrupt(err):
+                raise
+            click.echo("interrupted", err=True)
+            sys.exit(EXIT_INTERRUPTED)
         sys.exit(code if isinstance(code, int) else 0)
+
+
+def caused_by_interrupt(err: BaseException) -> bool:
+    """A Ctrl-C during an import can surface as another error (numpy's C extensions turn it
+    into an ImportError): look for it along the chain of causes."""
+    seen = set()
+    while err is not None and id(err) not in seen:
+        if isinstance(err, KeyboardInterrupt):
+            return True
+        seen.add(id(err))
+        err = err.__cause__ or err.__context__
+    return False
 
 
 class Count(click.ParamType):

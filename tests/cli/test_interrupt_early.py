@@ -41,3 +41,15 @@ def test_ctrl_c_early(tmp_path, delay):
     stdout, stderr = p.communicate(timeout=60)
     assert p.returncode == 130, (p.returncode, stderr)
     assert "Traceback" not in stderr and len(stderr.splitlines()) <= 2, stderr
+
+
+def test_an_import_error_made_of_a_ctrl_c_is_an_interrupt():
+    from fpi_cl.cli.common import caused_by_interrupt
+    try:
+        try:
+            raise KeyboardInterrupt
+        except KeyboardInterrupt:
+            raise ImportError("numpy.core.multiarray failed to import")
+    except ImportError as err:
+        assert caused_by_interrupt(err)
+    assert not caused_by_interrupt(ImportError("a real one"))
