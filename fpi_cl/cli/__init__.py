@@ -3,7 +3,7 @@ click, pydantic: a noticeable moment) inside the same Ctrl-C handling as the com
 themselves, so an interrupt at any time ends with one line and exit code 130."""
 import sys
 
-EXIT_INTERRUPTED = 130
+from fpi_cl.errors import EXIT_INTERRUPTED, caused_by_interrupt
 
 
 def main():
@@ -11,11 +11,7 @@ def main():
         from fpi_cl.cli.app import main as group
     except BaseException as err:
         # A Ctrl-C, or the ImportError numpy makes of one during its import.
-        interrupted, seen = False, err
-        while seen is not None and not interrupted:
-            interrupted = isinstance(seen, KeyboardInterrupt)
-            seen = seen.__cause__ or seen.__context__
-        if not interrupted:
+        if not caused_by_interrupt(err):
             raise
         print("interrupted", file=sys.stderr)
         sys.exit(EXIT_INTERRUPTED)

@@ -12,11 +12,10 @@ import time
 
 import click
 
-from fpi_cl.errors import UserError
+from fpi_cl.errors import EXIT_INTERRUPTED, UserError, caused_by_interrupt  # noqa: F401
 from fpi_cl.io.output import interrupts_deferred  # noqa: F401  (the commands use it from here)
 
 EXIT_USAGE = 2
-EXIT_INTERRUPTED = 130          # 128 + SIGINT, as shells report it
 PROGRESS_DELAY = 2.0            # seconds before a progress bar appears (short runs stay quiet)
 # click >= 8.2 raises this for a bare `fpi-cl`; older versions show the help themselves.
 _NO_ARGS_IS_HELP = getattr(click.exceptions, "NoArgsIsHelpError", ())
@@ -64,18 +63,6 @@ class FpiGroup(click.Group):
             click.echo("interrupted", err=True)
             sys.exit(EXIT_INTERRUPTED)
         sys.exit(code if isinstance(code, int) else 0)
-
-
-def caused_by_interrupt(err: BaseException) -> bool:
-    """A Ctrl-C during an import can surface as another error (numpy's C extensions turn it
-    into an ImportError): look for it along the chain of causes."""
-    seen = set()
-    while err is not None and id(err) not in seen:
-        if isinstance(err, KeyboardInterrupt):
-            return True
-        seen.add(id(err))
-        err = err.__cause__ or err.__context__
-    return False
 
 
 class Count(click.ParamType):

@@ -30,10 +30,7 @@ CHEB_COEFFS = 17     # degree 16; the kernel's Clenshaw loop has this many terms
 
 def phase_norm(mu: float) -> float:
     """N_p = sqrt(π μ / 2) / (1 - e^{-2/μ}); inf where it leaves float range (huge μ)."""
-    try:
-        return math.sqrt(math.pi * mu / 2.0) / -math.expm1(-2.0 / mu)
-    except OverflowError:
-        return math.inf
+    return math.sqrt(math.pi * mu / 2.0) / -math.expm1(-2.0 / mu)
 
 
 def series_lambda(sigma_b: float, ds: float, mu: float) -> float:
