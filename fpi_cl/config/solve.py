@@ -7,7 +7,7 @@ from __future__ import annotations
 
 import math
 from pathlib import Path
-from typing import Literal, Optional
+from typing import ClassVar, Literal, Optional
 
 from pydantic import BaseModel, ConfigDict, Field, StrictFloat, ValidationError, field_validator, model_validator
 
@@ -133,8 +133,32 @@ class Chain(Strict):
                             mode="before")(lambda cls, v: _integer(v))
 
 
+class Smc(Strict):
+    """Settings of `solver: smc` (docs/method.md §6): `runs` independent runs of `particles`
+    paths each (default 1024), tempered from μ to W μ with temperatures chosen so the
+    incremental weights keep an ESS fraction `cess`, `moves_per_temperature` Metropolis
+    moves per particle at each temperature, `burn_in` plain moves from the generated
+    seeds; `check_runs` runs with 4 × particles test the answer's stability. Move angles
+    adapt towards the `acceptance` rate, starting from `initial_turn_scale` (radians)."""
+    DEFAULT_PARTICLES: ClassVar[int] = 1024
+    particles: Optional[int] = Field(None, ge=1, le=1 << 24)
+    runs: int = Field(8, ge=1, le=4096)
+    check_runs: int = Field(2, ge=0, le=4096)
+    moves_per_temperature: int = Field(2000, ge=1, le=1 << 20)
+    cess: float = Field(0.7, gt=0.0, lt=1.0, allow_inf_nan=False, strict=True)
+    burn_in: int = Field(1000, ge=0, le=1 << 24)
+    acceptance: float = Field(0.3, gt=0.0, lt=1.0, allow_inf_nan=False, strict=True)
+    initial_turn_scale: float = Field(math.pi, gt=0.0, le=2 * math.pi, allow_inf_nan=False, strict=True)
+    reproject_every: int = Field(100, ge=0, le=1 << 20)
+
+    _ints = field_validator("particles", "runs", "check_runs", "moves_per_temperature",
+                            "burn_in", "reproject_every",
+                            mode="before")(lambda cls, v: None if v is None else _integer(v))
+
+
 class SolveConfig(Strict):
-    solver: Literal["generation", "angle-integration", "perturbation", "frenet-root-solve"] = "generation"
+    solver: Literal["generation", "angle-integration", "perturbation", "frenet-root-solve",
+                    "smc"] = "generation"
     weight: Literal["fpi-rt", "fpi-sw", "unit"] = "fpi-rt"
     estimator: Literal["measure", "uniform"] = "measure"
     midpoint: Literal["bridge", "uniform", "dissertation"] = "bridge"
@@ -148,6 +172,7 @@ class SolveConfig(Strict):
     arclength: Optional[float] = Field(None, gt=0.0, allow_inf_nan=False, strict=True)
     sweep: Optional[Sweep] = None
     chain: Optional[Chain] = None     # solver: perturbation only; defaults when absent
+    smc: Optional[Smc] = None         # solver: smc only; defaults when absent
     # Tuning that never changes the numbers (results are independent of both).
     batch_paths: Optional[int] = Field(None, ge=1)
     work_group_size: Optional[int] = Field(None, ge=1)

@@ -17,6 +17,8 @@ from fpi_cl.reference.philox import DrawStream
 SEED_STREAM = 0
 CHAIN_STREAM = 1
 ACCEPT_STREAM = 2
+BLOCK_STREAM = 3
+BLOCK_GROUP = 16
 SEED_ATTEMPTS = 32
 REPROJECT_ITERATIONS = 2
 REPROJECT_RIDGE = 1e-6
@@ -68,21 +70,34 @@ def chain_log_weight(steps, omega_s, omega_r, joint_log_weight) -> np.ndarray:
     return joint_log_weight(_turns(steps, omega_s, omega_r)).sum(axis=1)
 
 
+def move_angle(u_angle, axis_unit, head, tail, turn_scale: float) -> np.ndarray:
+    """The rotation's u (θ = 2π u): u itself, or θ uniform in (-Θ, Θ) with
+    Θ = min(π, turn_scale / max(|head × a|, |tail × a|)) for turn_scale > 0."""
+    if turn_scale <= 0.0:
+        return u_angle
+    hc, tc = np.cross(head, axis_unit), np.cross(tail, axis_unit)
+    s = np.sqrt(np.maximum(dot(hc, hc), dot(tc, tc)))
+    half_range = np.minimum(0.5, turn_scale / (2.0 * np.pi * np.maximum(s, 1e-300)))
+    return 2.0 * half_range * (np.asarray(u_angle) - 0.5)
+
+
 def crankshaft_move(steps, u_block, u_angle, omega_s, omega_r, joint_log_weight,
-                    precision: str = "float", beta: float = 0.0, u_accept=None) -> np.ndarray:
-    """One move per chain, in place; returns the change of each chain's log-weight.
+                    precision: str = "float", beta: float = 0.0, u_accept=None,
+                    turn_scale: float = 0.0):
+    """One move per chain, in place; returns (change of each chain's log-weight, kept).
     beta > 0: kept only where log u_accept < beta · change (Metropolis for W^beta μ)."""
     count, n_free, _ = steps.shape
     first, end = move_block(u_block, n_free, precision)
     k = np.arange(n_free)[None, :]
     inside = (k >= first[:, None]) & (k < end[:, None])
     axis = np.where(inside[..., None], steps, 0.0).sum(axis=1)
-    rot = rotations(axis_of(axis, np.sqrt(dot(axis, axis))), u_angle)
     rows = np.arange(count)
     padded = np.concatenate([np.broadcast_to(np.asarray(omega_s, float), (count, 1, 3)), steps,
                              np.broadcast_to(np.asarray(omega_r, float), (count, 1, 3))], axis=1)
     before, head = padded[rows, first], padded[rows, first + 1]
     tail, after = padded[rows, end], padded[rows, end + 1]
+    axis_unit = axis_of(axis, np.sqrt(dot(axis, axis)))
+    rot = rotations(axis_unit, move_angle(u_angle, axis_unit, head, tail, turn_scale))
     head_new = np.einsum("cij,cj->ci", rot, head)
     tail_new = np.einsum("cij,cj->ci", rot, tail)
     change = np.zeros(count)
@@ -91,13 +106,14 @@ def crankshaft_move(steps, u_block, u_angle, omega_s, omega_r, joint_log_weight,
             d = b - a
             return joint_log_weight(dot(d, d))
         change = w(before, head_new) + w(tail_new, after) - w(before, head) - w(tail, after)
+    accept = np.ones(count, dtype=bool)
     if beta > 0.0:
         accept = np.log(u_accept) < beta * change
         inside &= accept[:, None]
         change = np.where(accept, change, 0.0)
     rotated = steps @ rot.transpose(0, 2, 1)
     steps[...] = np.where(inside[..., None], rotated, steps)
-    return change
+    return change, accept
 
 
 def reproject(steps: np.ndarray, q) -> None:
@@ -134,10 +150,13 @@ def seed_chains(chains, q, n_free: int, seed: int, precision: str = "float",
 def run_chains(bc, chains, seed: int, moves: int, joint_log_weight, burn_in: int = 0,
                thinning: int = 1, record_end: int | None = None, reproject_every: int = 0,
                refresh_every: int = 64, precision: str = "float", midpoint: str = "bridge",
-               steps: np.ndarray | None = None, beta: float = 0.0):
+               steps: np.ndarray | None = None, beta: float = 0.0, turn_scale: float = 0.0,
+               shared_blocks: bool = False, first_move: int = 0, log_weight=None):
     """Chains `chains` (indices) from their seeds (or from `steps`) through `moves` moves
-    (Metropolis moves for W^beta μ when beta > 0).
-    Returns dict(steps, log_weight, records, seed_ok, trace (recorded states, C))."""
+    (Metropolis moves for W^beta μ when beta > 0, small angles for turn_scale > 0, one
+    block per group of BLOCK_GROUP chains with shared_blocks), from move `first_move` on
+    (steps and log_weight then give the state reached). Returns dict(steps, log_weight,
+    records, seed_ok, trace (recorded states, C), accepted (C,))."""
     chains = np.asarray(chains, dtype=np.uint64)
     if steps is None:
         steps, ok = seed_chains(chains, bc.q, bc.n_free, seed, precision, midpoint)
@@ -145,17 +164,32 @@ def run_chains(bc, chains, seed: int, moves: int, joint_log_weight, burn_in: int
         steps, ok = np.array(steps, dtype=np.float64), np.ones(chains.shape[0], dtype=bool)
     omega_s, omega_r = bc.source_direction, bc.receiver_direction
     lw = chain_log_weight(steps, omega_s, omega_r, joint_log_weight)
+    if log_weight is not None:
+        lw = np.array(log_weight, dtype=np.float64)
     lw = np.where(ok, lw, -np.inf)
     records = logsum.empty(chains.shape[0])
-    record_end = burn_in + moves if record_end is None else record_end
+    record_end = burn_in + first_move + moves if record_end is None else record_end
     ds = DrawStream(chains, seed, CHAIN_STREAM, precision)
     acc = DrawStream(chains, seed, ACCEPT_STREAM, precision)
+    blk = DrawStream(chains - chains % np.uint64(BLOCK_GROUP), seed, BLOCK_STREAM, precision)
+    for _ in range(first_move):
+        ds.next(), ds.next()
+        if beta > 0:
+            acc.next()
+        if shared_blocks:
+            blk.next()
     trace = []
-    for t in range(1, moves + 1):
+    kept = np.zeros(chains.shape[0])
+    for t in range(first_move + 1, first_move + moves + 1):
         u_block, u_angle = ds.next(), ds.next()
         u_accept = acc.next() if beta > 0 else None
-        lw = lw + crankshaft_move(steps, u_block, u_angle, omega_s, omega_r, joint_log_weight,
-                                  precision, beta, u_accept)
+        if shared_blocks:
+            u_block = blk.next()
+        change, accepted = crankshaft_move(steps, u_block, u_angle, omega_s, omega_r,
+                                           joint_log_weight, precision, beta, u_accept,
+                                           turn_scale)
+        lw = lw + change
+        kept += accepted
         if reproject_every and t % reproject_every == 0:
             reproject(steps, bc.q)
         if t % refresh_every == 0:
@@ -164,4 +198,4 @@ def run_chains(bc, chains, seed: int, moves: int, joint_log_weight, burn_in: int
             logsum.record_add(records, lw)
             trace.append(lw.copy())
     return dict(steps=steps, log_weight=lw, records=records, seed_ok=ok,
-                trace=np.array(trace).reshape(len(trace), chains.shape[0]))
+                trace=np.array(trace).reshape(len(trace), chains.shape[0]), accepted=kept)

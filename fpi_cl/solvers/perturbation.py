@@ -149,26 +149,42 @@ class ChainSet:
         self.moves_done = 0
         self._ok = None
 
-    def advance(self, moves: int, plan: ChainPlan, trace: bool = False, beta: float = 0.0):
+    def advance(self, moves: int, plan: ChainPlan, trace: bool = False, beta: float = 0.0,
+                turn_scale: float = 0.0, count_accepted: bool = False,
+                shared_blocks: bool = False):
         """The next `moves` moves of every chain. With trace, returns the recorded
         log-weights (states, count) as float32. beta > 0: Metropolis moves for the
-        tempered target W^beta μ instead (annealed importance sampling)."""
+        tempered target W^beta μ instead (annealed importance sampling, smc);
+        turn_scale > 0: small-angle moves (kernels/crankshaft.clh, move_angle). With
+        count_accepted (and no trace), returns each chain's number of kept moves.
+        shared_blocks: groups of 16 chains move the same blocks (kernels/perturb.cl)."""
+        if trace and count_accepted:
+            raise ValueError("trace and count_accepted are exclusive")
         if moves <= 0:
+            if count_accepted:
+                return np.zeros(self.count)
             return np.zeros((0, self.count), np.float32) if trace else None
         s, bc, cl = self.solver, self.bc, self.cl
         first = self.moves_done
         recorded = _recorded_between(first, first + moves, plan)
-        trace_buf = None
+        trace_buf = accepted_buf = None
         if trace and recorded:
             trace_buf = s.host.buffer(recorded * self.pad * 4, write_only=True)
+        if count_accepted:
+            accepted_buf = s.host.buffer(self.pad * 4, write_only=True)
         evt = self._launch("perturb_run", first_chain=self.first_chain, first_move=first,
                            moves=moves, burn_in=plan.burn_in, thinning=plan.thinning,
                            record_end=plan.record_end, reproject_every=plan.reproject_every,
-                           refresh_every=plan.refresh_every, beta=beta,
-                           **s.bc_args(bc, self.seed), trace=trace_buf)
+                           refresh_every=plan.refresh_every, beta=beta, turn_scale=turn_scale,
+                           shared_blocks=int(shared_blocks),
+                           **s.bc_args(bc, self.seed), trace=trace_buf, accepted=accepted_buf)
         evt.wait()
         s.kernel_ns += evt.profile.end - evt.profile.start
         self.moves_done += moves
+        if count_accepted:
+            kept = np.empty(self.pad, np.float32)
+            cl.enqueue_copy(s.device.queue, kept, accepted_buf)
+            return kept[:self.count].astype(np.float64)
         if not trace:
             return None
         out = np.empty((recorded, self.pad), np.float32)
@@ -182,6 +198,27 @@ class ChainSet:
         host = np.empty((self.items, self.n_free, 3, s.lanes), s.real)
         self.cl.enqueue_copy(s.device.queue, host, self.state)
         return host.transpose(0, 3, 1, 2).reshape(self.pad, self.n_free, 3)[:self.count].astype(np.float64)
+
+    def resample(self, ancestors: np.ndarray) -> None:
+        """Chain i takes the path and log-weight of chain ancestors[i] (bit for bit; the
+        move counters and records stay each chain's own, so no draw is used twice)."""
+        s, queue = self.solver, self.solver.device.queue
+        anc = np.asarray(ancestors, dtype=np.int64)
+        if anc.shape != (self.count,):
+            raise ValueError("one ancestor per chain")
+        lanes, n = s.lanes, self.n_free
+        raw = np.empty((self.items, n, 3, lanes), s.real)
+        self.cl.enqueue_copy(queue, raw, self.state)
+        flat = raw.transpose(0, 3, 1, 2).reshape(self.pad, n, 3)
+        flat[:self.count] = flat[anc].copy()
+        back = flat.reshape(self.items, lanes, n, 3).transpose(0, 2, 3, 1)
+        self.cl.enqueue_copy(queue, self.state, np.ascontiguousarray(back))
+        lw = np.empty(self.pad, s.real)
+        self.cl.enqueue_copy(queue, lw, self.log_weight)
+        lw[:self.count] = lw[anc].copy()
+        self.cl.enqueue_copy(queue, self.log_weight, lw)
+        ok = self.seed_ok()
+        self._ok = ok[anc].copy()
 
     def log_weights(self) -> np.ndarray:
         out = np.empty(self.pad, self.solver.real)

@@ -14,12 +14,14 @@ from fpi_cl.solvers.frenet import FrenetRootSolver
 from fpi_cl.solvers.generation import GenerationSolver
 from fpi_cl.solvers.perturbation import PerturbationSolver
 from fpi_cl.solvers.result import Result
+from fpi_cl.solvers.smc import SmcSolver
 
 SOLVERS = {
     "generation": GenerationSolver,
     "angle-integration": AngleIntegrationSolver,
     "perturbation": PerturbationSolver,
     "frenet-root-solve": FrenetRootSolver,
+    "smc": SmcSolver,
 }
 
 

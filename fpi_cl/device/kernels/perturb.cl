@@ -19,6 +19,14 @@
 #define SEED_STREAM 0u
 #define CHAIN_STREAM 1u
 #define ACCEPT_STREAM 2u     // Metropolis uniforms of tempered moves (beta > 0), one a move
+#define BLOCK_STREAM 3u      // shared blocks: one block uniform a move per group of chains
+#define BLOCK_GROUP 16u      // chains that share their blocks (a multiple of every lane count)
+
+#if FPI_LANES == 1
+#define LANE0(v) (v)
+#else
+#define LANE0(v) ((v).s0)
+#endif
 #define SEED_ATTEMPTS 32u
 
 // The seeding sink: stores the generator's steps in the chain state of the lanes that
@@ -101,16 +109,23 @@ __kernel void perturb_weigh(const ulong chains_pad, const real4 omega_s4, const 
 // burn_in < t <= record_end and (t - burn_in) % thinning == 0; re-projection after every
 // reproject_every-th move (0: never), the log-weight recomputed from the geometry after
 // every refresh_every-th. trace non-null: the recorded log-weights, (state, chain).
-// beta > 0: Metropolis moves for W^beta μ, accept uniform t from stream ACCEPT_STREAM.
+// beta > 0: Metropolis moves for W^beta μ, accept uniform t from stream ACCEPT_STREAM;
+// turn_scale > 0 draws small angles (crankshaft.clh, move_angle). accepted non-null:
+// each chain's number of kept moves in this launch. shared_blocks: the chains of each
+// group of BLOCK_GROUP move the same block at a move (its uniform is chain
+// c - c % BLOCK_GROUP's draw of BLOCK_STREAM), so a work-item's loops span one block, not
+// the union of its lanes' blocks; which chains share does not depend on the lanes.
 __kernel void perturb_run(const ulong first_chain, const ulong chains_pad,
                           const ulong first_move, const uint moves,
                           const ulong burn_in, const uint thinning, const ulong record_end,
                           const uint reproject_every, const uint refresh_every,
-                          const real beta, const uint key_lo, const uint key_hi,
+                          const real beta, const real turn_scale, const uint shared_blocks,
+                          const uint key_lo, const uint key_hi,
                           const real4 q4, const real4 omega_s4, const real4 omega_r4,
                           WEIGHT_PARAM_ARGS,
                           __global real *state, __global real *log_weight,
-                          __global double *records, __global float *trace)
+                          __global double *records, __global float *trace,
+                          __global float *accepted)
 {
     WeightParams wp = WEIGHT_PARAMS_INIT;
     ulong item = get_global_id(0), lane0 = item * FPI_LANES;
@@ -132,13 +147,25 @@ __kernel void perturb_run(const ulong first_chain, const ulong chains_pad,
     acc.group = (uint)(first_move / 4);
     for (uint skip = 0; beta > R(0.0) && skip < (uint)(first_move % 4); ++skip)
         draws_next(&acc);
+    DrawStream blk;
+    ulong group_base = (first_chain + lane0) - (first_chain + lane0) % BLOCK_GROUP;
+    draws_init(&blk, group_base, key_lo, key_hi, BLOCK_STREAM);
+    blk.group = (uint)(first_move / 4);
+    for (uint skip = 0; shared_blocks && skip < (uint)(first_move % 4); ++skip)
+        draws_next(&blk);
     ulong traced = 0;
+    realv kept = (realv)(R(0.0));     // exact: launches are far below 2^24 moves
     for (uint m = 0; m < moves; ++m) {
         ulong t = first_move + m + 1;
         realv u_block = draws_next(&ds);
         realv u_angle = draws_next(&ds);
+        if (shared_blocks)
+            u_block = (realv)(LANE0(draws_next(&blk)));
         realv u_accept = beta > R(0.0) ? draws_next(&acc) : (realv)(R(1.0));
-        lw += crankshaft_move(st, u_block, u_angle, omega_s, omega_r, &wp, beta, u_accept);
+        maskv move_kept;
+        lw += crankshaft_move(st, u_block, u_angle, omega_s, omega_r, &wp, beta, u_accept,
+                              turn_scale, &move_kept);
+        kept += move_kept ? (realv)(R(1.0)) : (realv)(R(0.0));
         if (reproject_every && t % reproject_every == 0)
             reproject(st, q);
         if (t % refresh_every == 0)
@@ -153,4 +180,11 @@ __kernel void perturb_run(const ulong first_chain, const ulong chains_pad,
     }
     LANES_STORE(lw, log_weight + lane0);
     lane_record_store(records + lane0, chains_pad, rec);
+    if (accepted) {
+#if FPI_LANES == 1
+        accepted[lane0] = TO_FLOATV(kept);
+#else
+        FPI_CAT(vstore, FPI_LANES)(TO_FLOATV(kept), 0, accepted + lane0);
+#endif
+    }
 }
