@@ -17,8 +17,9 @@ VALIDATION = dict(
 
 
 def make_config(**keys):
-    """A validated SolveConfig: the validation environment updated with `keys`."""
-    data = {**VALIDATION, "arclength": 12.0, "paths": 10000, "seed": 1}
+    """A validated SolveConfig: the validation environment updated with `keys`, solver
+    generation unless given (the default rule is tested on its own)."""
+    data = {**VALIDATION, "solver": "generation", "arclength": 12.0, "paths": 10000, "seed": 1}
     data.update(keys)
     return parse_solve_config(data)
 

@@ -15,11 +15,15 @@ from fpi_cl.errors import Interrupted
 @click.option("--paths", type=Count(1, MAX_PATHS), help="Paths per measurement.")
 @click.option("--precision", type=click.Choice(["float", "double", "both"]), default=None,
               help="Path geometry precision (default both).")
+@click.option("--time-to-error/--no-time-to-error", default=True, show_default=True,
+              help="Also time smc and generation to a 5 % relative error at M = 66 "
+                   "(two validation cells; a few minutes on a CPU).")
 @click.option("--format", "fmt", type=click.Choice(["table", "json"]), default="table",
               show_default=True)
 @click.pass_context
-def bench(ctx, device_spec, segments, paths, precision, fmt):
-    """Measure solver throughput (paths/s) per segment count and precision."""
+def bench(ctx, device_spec, segments, paths, precision, time_to_error, fmt):
+    """Measure solver throughput (paths/s) per segment count and precision, and the time
+    to a 5 % relative error at M = 66."""
     from fpi_cl.studies import bench as benchmod    # looked up now: tests replace it
     from fpi_cl.io.output import format_rows_json, format_rows_table
 
@@ -30,6 +34,13 @@ def bench(ctx, device_spec, segments, paths, precision, fmt):
         kwargs["precisions"] = ("float", "double") if precision == "both" else (precision,)
     try:
         rows = benchmod.run(**kwargs)
+        if time_to_error:
+            try:
+                rows += benchmod.time_to_error(device=device_spec, echo=echo_err)
+            except Interrupted as err:
+                raise Interrupted(rows + list(err.finished)) from None
+            except KeyboardInterrupt:
+                raise Interrupted(rows) from None
     except (Interrupted, KeyboardInterrupt) as err:
         rows = list(err.finished) if isinstance(err, Interrupted) else []
         if rows:

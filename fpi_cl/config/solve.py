@@ -134,7 +134,7 @@ class Chain(Strict):
 
 
 class Smc(Strict):
-    """Settings of `solver: smc` (docs/method.md §6): `runs` independent runs of `particles`
+    """Settings of `solver: smc` (docs/method.md §5.7): `runs` independent runs of `particles`
     paths each (default 1024), tempered from μ to W μ with temperatures chosen so the
     incremental weights keep an ESS fraction `cess`, `moves_per_temperature` Metropolis
     moves per particle at each temperature, `burn_in` plain moves from the generated
@@ -156,9 +156,29 @@ class Smc(Strict):
                             mode="before")(lambda cls, v: None if v is None else _integer(v))
 
 
+# A solve with no `solver:` key uses smc for FPI-RT weights from this many segments on
+# (the unbiased estimator, bridge midpoint): there the generator's effective sample size
+# collapses (docs/method.md §5.7); generation stays the default for unit, FPI-SW, short
+# paths and the dissertation's estimators.
+SMC_DEFAULT_FROM_SEGMENTS = 8
+
+
+def default_solver(data: dict) -> str:
+    """The solver a config without a `solver:` key runs (SMC_DEFAULT_FROM_SEGMENTS)."""
+    try:
+        segments = _integer(data.get("segments", 66))
+    except ValueError:
+        return "generation"
+    fpi_rt = data.get("weight", "fpi-rt") == "fpi-rt"
+    unbiased = data.get("estimator", "measure") == "measure" and data.get("midpoint", "bridge") == "bridge"
+    if fpi_rt and unbiased and isinstance(segments, int) and segments >= SMC_DEFAULT_FROM_SEGMENTS:
+        return "smc"
+    return "generation"
+
+
 class SolveConfig(Strict):
     solver: Literal["generation", "angle-integration", "perturbation", "frenet-root-solve",
-                    "smc"] = "generation"
+                    "smc"] = "generation"      # absent: default_solver()
     weight: Literal["fpi-rt", "fpi-sw", "unit"] = "fpi-rt"
     estimator: Literal["measure", "uniform"] = "measure"
     midpoint: Literal["bridge", "uniform", "dissertation"] = "bridge"
@@ -181,6 +201,22 @@ class SolveConfig(Strict):
                             mode="before")(lambda cls, v: None if v is None else _integer(v))
 
     _pow2 = field_validator("work_group_size")(lambda cls, v: _power_of_two(v))
+
+    @model_validator(mode="before")
+    @classmethod
+    def _default_solver(cls, data):
+        if isinstance(data, dict) and "solver" not in data:
+            data = {**data, "solver": default_solver(data)}
+        if isinstance(data, dict) and data.get("solver") == "smc" and "paths" not in data:
+            # paths counts samples: smc's default is its particles × runs
+            block = data.get("smc") if isinstance(data.get("smc"), dict) else {}
+            try:
+                runs = _integer(block.get("runs", Smc.model_fields["runs"].default))
+                particles = _integer(block.get("particles") or Smc.DEFAULT_PARTICLES)
+                data = {**data, "paths": particles * runs}
+            except (ValueError, TypeError):
+                pass                     # the block's own validation names the key
+        return data
 
     @model_validator(mode="after")
     def _consistent(self):

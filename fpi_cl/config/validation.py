@@ -10,6 +10,8 @@ model, and compares them. Methods (METHODS below):
   angles-uniform          angle-integration solver, estimator uniform (the dissertation's)
   generation-dissertation generation solver, estimator uniform, midpoint dissertation
                           (the method behind the dissertation's published tables)
+  smc                     tempered sequential Monte Carlo (unbiased for a fixed schedule;
+                          sized by the study's `smc:` block, not by `paths`)
 Unknown keys are errors; `load_validation_config` raises UserError("FILE: key: problem").
 """
 from __future__ import annotations
@@ -19,8 +21,8 @@ from typing import Literal, Optional
 
 from pydantic import Field, field_validator, model_validator
 
-from fpi_cl.config.solve import (MAX_PATHS, MAX_SEGMENTS, Endpoint, Medium, Strict, Sweep, _integer, config_mapping, parse_solve_config,
-                     read_yaml, validate_config)
+from fpi_cl.config.solve import (MAX_PATHS, MAX_SEGMENTS, Endpoint, Medium, Smc, Strict, Sweep, _integer,
+                                 config_mapping, parse_solve_config, read_yaml, validate_config)
 from fpi_cl.errors import UserError
 
 # name -> (solver, estimator, midpoint); quadrature has no solve config.
@@ -30,11 +32,12 @@ METHODS = {
     "generation-measure": ("generation", "measure", "bridge"),
     "angles-uniform": ("angle-integration", "uniform", "bridge"),
     "generation-dissertation": ("generation", "uniform", "dissertation"),
+    "smc": ("smc", "measure", "bridge"),
 }
 MethodName = Literal["quadrature", "angles-measure", "generation-measure", "angles-uniform",
-                     "generation-dissertation"]
+                     "generation-dissertation", "smc"]
 WeightName = Literal["fpi-sw", "fpi-rt"]
-UNBIASED = ("angles-measure", "generation-measure")
+UNBIASED = ("angles-measure", "generation-measure", "smc")
 QUADRATURE_MAX_SEGMENTS = 6
 
 
@@ -79,8 +82,9 @@ class ValidationConfig(Strict):
     receiver: Endpoint = Endpoint(position=(10, 0, 0), direction=(1, 0, 0))
     sweep: Sweep
     weights: list[WeightName] = ["fpi-sw", "fpi-rt"]
-    methods: list[MethodName] = list(METHODS)
+    methods: list[MethodName] = [m for m in METHODS if m != "smc"]   # smc when asked
     convergence: Optional[Convergence] = None
+    smc: Optional[Smc] = None      # settings of the smc method; defaults when absent
 
     _ints = field_validator("segments", "paths", "seed", mode="before")(lambda cls, v: _integer(v))
 
@@ -121,6 +125,10 @@ class ValidationConfig(Strict):
                 "precision": self.precision, "medium": self.medium.model_dump(),
                 "source": self.source.model_dump(), "receiver": self.receiver.model_dump(),
                 "sweep": self.sweep.model_dump(exclude_none=True)}
+        if solver == "smc":
+            del data["paths"]           # sized by smc.particles and smc.runs
+            if self.smc is not None:
+                data["smc"] = self.smc.model_dump(exclude_none=True)
         return data
 
     def solve_config(self, weight: str, method: str, paths: Optional[int] = None):

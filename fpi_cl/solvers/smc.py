@@ -1,4 +1,4 @@
-"""solver: smc (docs/method.md §6): adaptive-tempering sequential Monte Carlo on OpenCL.
+"""solver: smc (docs/method.md §5.7): adaptive-tempering sequential Monte Carlo on OpenCL.
 
 G_M = K_M · E_μ[W]: μ is the uniform measure of the constrained path space, whose mass is
 the exact random-flight normaliser K_M, and W the path weight. One run carries P particles
@@ -40,12 +40,15 @@ import numpy as np
 
 from fpi_cl.analytic.random_flight import log_normaliser
 from fpi_cl.config.solve import Smc, SolveConfig
+from fpi_cl.errors import UserError
 from fpi_cl.model import records as logsum
 from fpi_cl.model.geometry import BoundaryCondition
 from fpi_cl.solvers.perturbation import ChainPlan, PerturbationSolver, attenuation_setup
 from fpi_cl.solvers.result import Result, skip_infeasible
 
+PARTICLE_QUANTUM = 16          # particles per run: a multiple of the chains sharing blocks
 RUN_STRIDE = 1 << 24            # chain ids of run r: r · 2^24 + particle
+MAX_STATE_BYTES = 1 << 30       # the largest run's paths on the device
 MAX_TEMPERATURES = 10_000
 BISECTION_STEPS = 60
 TURN_SCALE_RANGE = (1e-6, 2.0 * math.pi)
@@ -146,16 +149,12 @@ class SmcSolver(PerturbationSolver):
         super().__init__(config, device, lanes)
         self.smc = config.smc or Smc()
 
-    def particles(self) -> int:
-        """Particles per main run: smc.particles, or an explicitly given `paths` / runs."""
+    def particles(self, paths: int) -> int:
+        """Particles per main run: smc.particles, else paths / runs (paths counts samples;
+        its default for smc is 1024 × runs), rounded up to a multiple of the block group."""
         s = self.smc
-        if s.particles is not None:
-            p = s.particles
-        elif "paths" in self.config.model_fields_set:
-            p = -(-self.config.paths // s.runs)
-        else:
-            p = Smc.DEFAULT_PARTICLES
-        return max(self.lanes, -(-p // self.lanes) * self.lanes)
+        p = s.particles if s.particles is not None else -(-paths // s.runs)
+        return -(-p // PARTICLE_QUANTUM) * PARTICLE_QUANTUM
 
     def run_once(self, bc: BoundaryCondition, ws, run: int, particles: int, seed: int,
                  log_k: float) -> RunRecord:
@@ -210,9 +209,10 @@ class SmcSolver(PerturbationSolver):
         if skipped is not None:
             return skipped
         s = self.smc
+        p = self.particles(paths)
+        check_memory(p, s, bc, np.dtype(self.real).itemsize)
         ws = attenuation_setup(self.config, bc)
         log_k = log_normaliser(bc)
-        p = self.particles()
         report = _RunProgress(progress, paths, s.runs * p + s.check_runs * 4 * p)
         self.kernel_ns = 0
         start = time.perf_counter()
@@ -226,6 +226,19 @@ class SmcSolver(PerturbationSolver):
         seconds = time.perf_counter() - start
         self.last_kernel_seconds = self.kernel_ns * 1e-9
         return smc_result(bc, main, check, seconds, ws, log_k)
+
+
+def check_memory(particles: int, s: Smc, bc: BoundaryCondition, itemsize: int) -> None:
+    """Refuse sizes the chain ids or the device cannot hold, before allocating."""
+    largest = 4 * particles if s.check_runs else particles
+    if largest > RUN_STRIDE:
+        raise UserError(f"smc.particles: at most {RUN_STRIDE // 4} per run (got {particles}; "
+                        "check runs use 4 ×)")
+    need = largest * bc.n_free * 3 * itemsize
+    if need > MAX_STATE_BYTES:
+        raise UserError(f"smc.particles: {particles} particles of {bc.n_free} free steps need "
+                        f"{need / 2 ** 30:.1f} GiB of paths on the device (at most "
+                        f"{MAX_STATE_BYTES / 2 ** 30:.0f} GiB)")
 
 
 class _RunProgress:
@@ -322,6 +335,12 @@ def smc_result(bc: BoundaryCondition, main: list[RunRecord], check: list[RunReco
         "stability_z": z,
         "log10_normaliser": None if log_k is None else log_k / ln10,
     }
+    # ess: the effective sample size an importance sampler would need for this error,
+    # 1 / rel_stderr² (runs_ess in extra says how many runs carry the mean).
+    if est.rel_stderr:
+        ess = 1.0 / est.rel_stderr ** 2
+    else:
+        ess = float(samples) if est.rel_stderr == 0.0 else 0.0
     return Result(bc.arclength, bc.receiver_angle_deg, est.value, est.log10, est.rel_stderr,
-                  est.runs_ess, samples, valid / samples if samples else 0.0, True, seconds,
+                  ess, samples, valid / samples if samples else 0.0, True, seconds,
                   "; ".join(warnings) or None, samples / seconds if seconds > 0 else None, extra)

@@ -4,7 +4,14 @@ beside it, the perturbation solver (crankshaft chains, same device, chain states
 its numpy mirror) and the prior work's frenet-root-solve (numpy/scipy, double), so that
 one run gives the dissertation's Tables 4.1/4.2/5.16 on this machine.
 
-Every row runs the dissertation's validation condition (S = 12, receiver 10 away, aligned
+Time to a trustworthy answer (time_to_error): seconds to a 5 % relative standard error at
+M = 66, FPI-RT, in the validation cells S = 12, 0° and S = 20, 90°, for `smc` (one default
+solve, its time scaled by (rel. SE / 5 %)², since the error falls as 1/√runs) and for
+`generation` (one solve of GENERATION_ERROR_PATHS paths, its time scaled to an ESS of
+1/0.05² = 400 — optimistic: with ESS ~1 the ESS does not grow in proportion, and the
+estimate is decades low, which the rows show beside smc's value).
+
+Every throughput row runs the dissertation's validation condition (S = 12, receiver 10 away, aligned
 directions, Table 5.1 medium). paths_per_second is wall time of a whole solve (host
 reduction included) after a warm-up solve; kernel_paths_per_second counts kernel time
 only. The reference, being slow, runs fewer paths.
@@ -22,6 +29,9 @@ DEVICE_PATHS = {6: 1 << 22, 18: 1 << 21, 66: 1 << 21, 258: 1 << 19}
 REFERENCE_PATHS = {6: 1 << 15, 18: 1 << 14, 66: 1 << 13, 258: 1 << 11}
 BENCH_SOLVERS = ("generation", "perturbation", "frenet-root-solve")
 CHAIN_REFERENCE = (64, 256)             # numpy mirror of the chains: chains, moves
+ERROR_TARGET = 0.05
+ERROR_CELLS = ((12.0, 0.0), (20.0, 90.0))
+GENERATION_ERROR_PATHS = 1 << 22
 FRENET_PATHS = {6: 16, 18: 100, 66: 100, 258: 25}   # a few seconds each (M = 6 fails 96 %)
 
 
@@ -140,3 +150,47 @@ def _frenet_row(m: int, paths, generation: dict | None, echo) -> dict:
     echo(f"M = {m:4d} double {row['paths_per_second']:10.4g} paths/s (frenet-root-solve, numpy)   "
          f"failure rate {row['failure_rate']:.2f}")
     return row
+
+
+def _cell_config(solver: str, arclength: float, angle: float, paths=None):
+    data = {**bench_config(66, "float", 1, solver).model_dump(exclude_none=True)}
+    data.pop("arclength")
+    data["sweep"] = {"arclength": [arclength], "receiver_angle_deg": [angle]}
+    data.pop("paths")
+    if paths is not None:
+        data["paths"] = paths
+    return parse_solve_config(data, "bench")
+
+
+def time_to_error(device=None, echo=print, cells=ERROR_CELLS,
+                  generation_paths: int = GENERATION_ERROR_PATHS) -> list[dict]:
+    """Seconds to a 5 % relative standard error at M = 66 (FPI-RT) per cell, for smc
+    (measured at its defaults and scaled) and generation (extrapolated from its ESS)."""
+    from fpi_cl.device.opencl import Device, open_device
+    from fpi_cl.solvers.registry import solve
+    dev = device if isinstance(device, Device) else open_device(device)
+    rows = []
+    for arclength, angle in cells:
+        smc_cfg = _cell_config("smc", arclength, angle)
+        r = solve(smc_cfg, device=dev)[0]
+        smc_t = r.seconds * (r.rel_stderr / ERROR_TARGET) ** 2 if r.rel_stderr else None
+        rows.append({"solver": "smc", "segments": 66, "arclength": arclength,
+                     "receiver_angle_deg": angle, "log10": r.log10, "rel_stderr": r.rel_stderr,
+                     "seconds": r.seconds, "seconds_to_5_percent": smc_t,
+                     "stability_z": r.extra.get("stability_z"), "warning": r.warning})
+        echo(f"M =   66 S = {arclength:g} {angle:g}°: smc log10 {r.log10:.4f} ± "
+             f"{r.rel_stderr:.3g} in {r.seconds:.1f} s -> {smc_t:.4g} s to 5 %")
+        gen_cfg = _cell_config("generation", arclength, angle, generation_paths)
+        solve(_cell_config("generation", arclength, angle, 1 << 12), device=dev)   # build
+        g = solve(gen_cfg, device=dev)[0]
+        ess_needed = 1.0 / ERROR_TARGET ** 2
+        gen_t = g.seconds * ess_needed / g.ess if g.ess > 0 else None
+        rows.append({"solver": "generation", "segments": 66, "arclength": arclength,
+                     "receiver_angle_deg": angle, "log10": g.log10, "rel_stderr": g.rel_stderr,
+                     "ess": g.ess, "paths": g.paths, "seconds": g.seconds,
+                     "seconds_to_5_percent": gen_t,
+                     "log10_below_smc": (r.log10 - g.log10) if (g.log10 is not None and r.log10 is not None) else None})
+        echo(f"M =   66 S = {arclength:g} {angle:g}°: generation log10 {g.log10:.4f} ESS {g.ess:.3g} "
+             f"in {g.seconds:.1f} s -> {gen_t:.4g} s to ESS 400 (extrapolated), "
+             f"{rows[-1]['log10_below_smc']:.3g} decades below smc")
+    return rows

@@ -413,8 +413,12 @@ def fake_bench(monkeypatch):
         echo("measuring")
         return [{"segments": m, "precision": p, "paths_per_second": 1.5e6, "ratio": float("nan")}
                 for m in segments for p in precisions]
+    def time_to_error(device=None, echo=print):
+        calls.append(dict(time_to_error=device))
+        return [{"solver": "smc", "segments": 66, "seconds_to_5_percent": 90.0}]
     module = types.ModuleType("fpi_cl.studies.bench")
     module.run = run
+    module.time_to_error = time_to_error
     monkeypatch.setitem(sys.modules, "fpi_cl.studies.bench", module)
     monkeypatch.setattr(importlib.import_module("fpi_cl.studies"), "bench", module, raising=False)
     return calls
@@ -424,12 +428,14 @@ def test_bench_wiring(fake_bench):
     result = invoke("bench", "--segments", "6,18", "--paths", "1e4", "--precision", "float",
                     "--format", "json", "--device", "0")
     assert result.exit_code == 0, result.output
-    assert fake_bench == [dict(device="0", segments=(6, 18), paths=10000, precisions=("float",))]
+    assert fake_bench == [dict(device="0", segments=(6, 18), paths=10000, precisions=("float",)),
+                          dict(time_to_error="0")]
     rows = strict_json(result.stdout)                  # NaN became null
-    assert [r["segments"] for r in rows] == [6, 18] and rows[0]["ratio"] is None
+    assert [r["segments"] for r in rows] == [6, 18, 66] and rows[0]["ratio"] is None
+    assert rows[-1]["seconds_to_5_percent"] == 90.0
     assert "measuring" in result.stderr
 
-    result = invoke("bench", "--precision", "both")
+    result = invoke("bench", "--precision", "both", "--no-time-to-error")
     assert result.exit_code == 0, result.output
     assert fake_bench[-1]["precisions"] == ("float", "double")
     assert fake_bench[-1]["segments"] == (6, 18, 66, 258)

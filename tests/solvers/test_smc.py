@@ -217,3 +217,39 @@ def test_smc_config_block_is_checked():
     with pytest.raises(UserError, match="smc.bogus"):
         from fpi_cl.config.solve import parse_solve_config
         parse_solve_config({"solver": "smc", "arclength": 12, "smc": {"bogus": 1}})
+
+
+def test_default_solver_rule():
+    """No `solver:` key: smc for FPI-RT (unbiased estimator) from SMC_DEFAULT_FROM_SEGMENTS
+    on, generation otherwise; paths then counts smc's samples (particles × runs)."""
+    from fpi_cl.config.solve import SMC_DEFAULT_FROM_SEGMENTS, parse_solve_config
+    base = {"arclength": 12}
+    m = SMC_DEFAULT_FROM_SEGMENTS
+    assert parse_solve_config({**base, "segments": m}).solver == "smc"
+    assert parse_solve_config({**base, "segments": m - 1}).solver == "generation"
+    assert parse_solve_config({**base, "segments": 66, "weight": "fpi-sw"}).solver == "generation"
+    assert parse_solve_config({**base, "segments": 66, "estimator": "uniform"}).solver == "generation"
+    assert parse_solve_config({**base, "segments": 66, "solver": "generation"}).solver == "generation"
+    cfg = parse_solve_config({**base, "segments": 66, "smc": {"runs": 4}})
+    assert cfg.paths == 4 * 1024
+    assert parse_solve_config({**base, "segments": 66, "paths": 4096}).paths == 4096
+
+
+@pytest.mark.slow
+@pytest.mark.opencl
+def test_m18_agrees_with_the_annealing_reference(device):
+    """M = 18, FPI-RT, where generation is already decades low: smc against annealed
+    importance sampling (a different estimator on the same moves: one long fixed schedule,
+    no resampling) within 4 standard errors."""
+    from fpi_cl.studies.perturbation import annealed_estimate
+    cfg = make_config(solver="smc", weight="fpi-rt", segments=18, seed=3,
+                      medium=dict(sigma_a=0.0, sigma_b=0.1, mu=1.0, epsilon=0.075),
+                      smc=dict(particles=512, runs=8, check_runs=0, moves_per_temperature=300, cess=0.9))
+    r = solve(cfg, device=device)[0]
+    a = annealed_estimate(cfg.model_copy(update={"solver": "perturbation"}), device, chains=2048,
+                          temperatures=600 * 18, moves=2)
+    assert r.warning is None, r.warning
+    v, v_a = 10 ** r.log10, 10 ** a["log10"]
+    z = (v - v_a) / math.hypot(r.rel_stderr * v, a["rel_stderr"] * v_a)
+    assert abs(z) <= Z_MAX, (z, r.log10, r.rel_stderr, a)
+    assert r.rel_stderr < 0.1

@@ -23,6 +23,8 @@ METHOD_TEXT = {
                        "**biased**: the dissertation's angle integration (mean W over closing samples)"),
     "generation-dissertation": ("generation (dissertation midpoint)", "uniform",
                                 "**biased**: the method behind the dissertation's published tables"),
+    "smc": ("smc (tempered SMC)", "measure",
+            "consistent estimate of G_M (error from the spread of independent runs)"),
 }
 WEIGHT_TEXT = {"fpi-sw": "FPI-SW", "fpi-rt": "FPI-RT"}
 DISSERTATION_TABLES = {
