@@ -143,9 +143,9 @@ class Smc(Strict):
     DEFAULT_PARTICLES: ClassVar[int] = 1024
     particles: Optional[int] = Field(None, ge=1, le=1 << 24)
     runs: int = Field(8, ge=1, le=4096)
-    check_runs: int = Field(2, ge=0, le=4096)
+    check_runs: int = Field(1, ge=0, le=4096)
     moves_per_temperature: int = Field(2000, ge=1, le=1 << 20)
-    cess: float = Field(0.7, gt=0.0, lt=1.0, allow_inf_nan=False, strict=True)
+    cess: float = Field(0.9, gt=0.0, lt=1.0, allow_inf_nan=False, strict=True)
     burn_in: int = Field(1000, ge=0, le=1 << 24)
     acceptance: float = Field(0.3, gt=0.0, lt=1.0, allow_inf_nan=False, strict=True)
     initial_turn_scale: float = Field(math.pi, gt=0.0, le=2 * math.pi, allow_inf_nan=False, strict=True)

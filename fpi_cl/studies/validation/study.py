@@ -109,8 +109,10 @@ class Study:
         return next((t for t in self.tables if t.weight == weight and t.method == method), None)
 
     def reference(self, weight: str) -> Optional[Table]:
-        """The table others are measured against: quadrature (FPI-SW), else generation-measure."""
-        return self.table(weight, "quadrature") or self.table(weight, "generation-measure")
+        """The table others are measured against: quadrature, else smc (where generation's
+        ESS collapses), else generation-measure."""
+        return (self.table(weight, "quadrature") or self.table(weight, "smc")
+                or self.table(weight, "generation-measure"))
 
 
 # --- running ---------------------------------------------------------------------------
@@ -150,7 +152,8 @@ def monte_carlo_table(cfg: ValidationConfig, weight: str, method: str, paths: in
     finished."""
     from fpi_cl.solvers.registry import solve
     solve_cfg = cfg.solve_config(weight, method, paths)
-    table = Table(weight, method, paths)
+    # smc is sized by its own block: its table counts the samples it takes
+    table = Table(weight, method, solve_cfg.paths if method == "smc" else paths)
     start = time.perf_counter()
     try:
         results = solve(solve_cfg, device=device, progress=progress)
