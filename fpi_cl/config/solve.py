@@ -139,7 +139,8 @@ class Smc(Strict):
     incremental weights keep an ESS fraction `cess`, `moves_per_temperature` Metropolis
     moves per particle at each temperature, `burn_in` plain moves from the generated
     seeds; `check_runs` runs with 4 × particles test the answer's stability. Move angles
-    adapt towards the `acceptance` rate, starting from `initial_turn_scale` (radians)."""
+    adapt towards the `acceptance` rate, starting from `initial_turn_scale` (radians);
+    `schedule: pilot` fixes temperatures and angles from an uncounted pilot run."""
     DEFAULT_PARTICLES: ClassVar[int] = 1024
     particles: Optional[int] = Field(None, ge=1, le=1 << 24)
     runs: int = Field(8, ge=1, le=4096)
@@ -150,6 +151,9 @@ class Smc(Strict):
     acceptance: float = Field(0.3, gt=0.0, lt=1.0, allow_inf_nan=False, strict=True)
     initial_turn_scale: float = Field(math.pi, gt=0.0, le=2 * math.pi, allow_inf_nan=False, strict=True)
     reproject_every: int = Field(100, ge=0, le=1 << 20)
+    # pilot: one uncounted run adapts temperatures and move scales, the counted runs
+    # replay them (unbiased); adaptive: every run adapts its own (consistent only)
+    schedule: Literal["pilot", "adaptive"] = "pilot"
 
     _ints = field_validator("particles", "runs", "check_runs", "moves_per_temperature",
                             "burn_in", "reproject_every",

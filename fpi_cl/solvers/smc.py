@@ -18,8 +18,10 @@ Jasra, Stephens, Doucet & Tsagaris 2011, Scand. J. Stat. 38:1; Zhou, Johansen & 
    is adapted between temperatures towards `acceptance` (a deterministic function of
    the run's own history, so reproducibility holds).
 
-Ẑ = K_M · e^{log_scale} · Π_t mean(w_t) is an unbiased estimate of G_M for a fixed schedule;
-with the adaptive schedule it is consistent. `runs` independent runs give the value as the
+Ẑ = K_M · e^{log_scale} · Π_t mean(w_t) is an unbiased estimate of G_M for a fixed schedule
+(and fixed move kernels); with the adaptive schedule it is only consistent. So by default
+(`schedule: pilot`) one pilot run adapts the temperatures and the move-angle scales, and
+every counted run replays them unchanged. `runs` independent runs give the value as the
 mean of their Ẑ (averaged in Ẑ, not log Ẑ) and its standard error from their spread.
 `check_runs` further runs with 4P particles test that the answer is stable from P to 4P:
 Ẑ is right-skewed, and too few particles or moves show as a low P estimate against 4P.
@@ -157,7 +159,9 @@ class SmcSolver(PerturbationSolver):
         return -(-p // PARTICLE_QUANTUM) * PARTICLE_QUANTUM
 
     def run_once(self, bc: BoundaryCondition, ws, run: int, particles: int, seed: int,
-                 log_k: float) -> RunRecord:
+                 log_k: float, schedule: Optional[RunRecord] = None) -> RunRecord:
+        """One run. schedule: a pilot run whose temperatures and move-angle scales are
+        used as they are (nothing adapts: Ẑ is then unbiased); None adapts both."""
         s = self.smc
         start = time.perf_counter()
         plan = ChainPlan(particles, 1, 1 << 60, 1, s.reproject_every)
@@ -173,6 +177,9 @@ class SmcSolver(PerturbationSolver):
         cs.advance(s.burn_in, plan)
         beta, log_z, scale, t = 0.0, log_k + ws.log_scale, s.initial_turn_scale, 0
         while beta < 1.0:
+            if schedule is not None and t >= schedule.temperatures:
+                rec.reached_one = False        # the pilot stopped short of 1
+                break
             if t >= MAX_TEMPERATURES:
                 rec.reached_one = False
                 break
@@ -184,23 +191,31 @@ class SmcSolver(PerturbationSolver):
                 log_z = -math.inf
                 rec.reached_one = False
                 break
-            new_beta = next_temperature(lw, beta, s.cess)
+            if schedule is None:
+                new_beta = next_temperature(lw, beta, s.cess)
+            else:
+                new_beta = schedule.betas[t]
             incr = (new_beta - beta) * lw
             log_z += log_mean_exp(incr)
             cs.resample(systematic_resample(incr, resampling_uniform(seed, run, t)))
-            rec.turn_scales.append(scale)
+            scales = []
             kept_total = 0.0
-            for moves in _move_launches(s.moves_per_temperature):
+            for i, moves in enumerate(_move_launches(s.moves_per_temperature)):
+                if schedule is not None:
+                    scale = schedule.turn_scales[t][i]
+                scales.append(scale)
                 kept = cs.advance(moves, plan, beta=new_beta, turn_scale=scale,
                                   count_accepted=True, shared_blocks=True)
                 acc = float(kept.sum()) / (particles * moves)
                 kept_total += float(kept.sum())
                 scale = adapted_turn_scale(scale, acc, s.acceptance)
+            rec.turn_scales.append(scales)
             rec.betas.append(new_beta)
             rec.acceptance.append(kept_total / (particles * s.moves_per_temperature))
             beta, t = new_beta, t + 1
         rec.log_z = log_z
         rec.seconds = time.perf_counter() - start
+        self.last_chain_set, self.last_turn_scale = cs, scale   # for move studies
         return rec
 
     def run(self, bc: BoundaryCondition, paths: int, seed: int,
@@ -213,19 +228,24 @@ class SmcSolver(PerturbationSolver):
         check_memory(p, s, bc, np.dtype(self.real).itemsize)
         ws = attenuation_setup(self.config, bc)
         log_k = log_normaliser(bc)
-        report = _RunProgress(progress, paths, s.runs * p + s.check_runs * 4 * p)
+        pilot_runs = 1 if s.schedule == "pilot" else 0
+        report = _RunProgress(progress, paths, (s.runs + pilot_runs) * p + s.check_runs * 4 * p)
         self.kernel_ns = 0
         start = time.perf_counter()
+        pilot = None
+        if pilot_runs:      # chain ids after the main and check runs'
+            pilot = self.run_once(bc, ws, s.runs + s.check_runs, p, seed, log_k)
+            report.finished(p)
         main, check = [], []
         for r in range(s.runs):
-            main.append(self.run_once(bc, ws, r, p, seed, log_k))
+            main.append(self.run_once(bc, ws, r, p, seed, log_k, pilot))
             report.finished(p)
         for r in range(s.check_runs):
-            check.append(self.run_once(bc, ws, s.runs + r, 4 * p, seed, log_k))
+            check.append(self.run_once(bc, ws, s.runs + r, 4 * p, seed, log_k, pilot))
             report.finished(4 * p)
         seconds = time.perf_counter() - start
         self.last_kernel_seconds = self.kernel_ns * 1e-9
-        return smc_result(bc, main, check, seconds, ws, log_k)
+        return smc_result(bc, main, check, seconds, ws, log_k, pilot)
 
 
 def check_memory(particles: int, s: Smc, bc: BoundaryCondition, itemsize: int) -> None:
@@ -294,12 +314,13 @@ def stability_z(main: RunsEstimate, check: RunsEstimate, check_runs: int, runs: 
 
 
 def smc_result(bc: BoundaryCondition, main: list[RunRecord], check: list[RunRecord],
-               seconds: float, ws=None, log_k: Optional[float] = None) -> Result:
+               seconds: float, ws=None, log_k: Optional[float] = None,
+               pilot: Optional[RunRecord] = None) -> Result:
     est = runs_estimate([r.log_z for r in main])
     check_est = runs_estimate([r.log_z for r in check]) if check else None
     warnings = []
     runs = len(main)
-    if any(not r.reached_one for r in main + check):
+    if any(not r.reached_one for r in main + check + ([pilot] if pilot else [])):
         warnings.append("a run did not reach beta = 1 (no valid particles or too many temperatures)")
     if runs < 2:
         warnings.append("one run: no standard error (raise smc.runs)")
@@ -334,6 +355,8 @@ def smc_result(bc: BoundaryCondition, main: list[RunRecord], check: list[RunReco
         "check_log10": check_est.log10 if check_est else None,
         "stability_z": z,
         "log10_normaliser": None if log_k is None else log_k / ln10,
+        "schedule": "pilot" if pilot is not None else "adaptive",
+        "pilot_log10": pilot.log_z / ln10 if pilot is not None else None,
     }
     # ess: the effective sample size an importance sampler would need for this error,
     # 1 / rel_stderr² (runs_ess in extra says how many runs carry the mean).

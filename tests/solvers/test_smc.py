@@ -253,3 +253,17 @@ def test_m18_agrees_with_the_annealing_reference(device):
     z = (v - v_a) / math.hypot(r.rel_stderr * v, a["rel_stderr"] * v_a)
     assert abs(z) <= Z_MAX, (z, r.log10, r.rel_stderr, a)
     assert r.rel_stderr < 0.1
+
+
+@pytest.mark.opencl
+def test_pilot_schedule_is_replayed_by_every_run(device):
+    """schedule: pilot — the counted runs use the pilot's temperatures (unbiased Ẑ for a
+    fixed schedule); adaptive — each run finds its own."""
+    keys = dict(runs=3, check_runs=1, particles=64)
+    r = solve(smc_config(weight="fpi-rt", segments=8, smc_keys=keys), device=device)[0]
+    assert r.extra["schedule"] == "pilot" and r.extra["pilot_log10"] is not None
+    assert all(b == r.extra["betas"][0] for b in r.extra["betas"])
+    a = solve(smc_config(weight="fpi-rt", segments=8, smc_keys={**keys, "schedule": "adaptive"}),
+              device=device)[0]
+    assert a.extra["schedule"] == "adaptive" and a.extra["pilot_log10"] is None
+    assert len({tuple(b) for b in a.extra["betas"]}) > 1
