@@ -1,5 +1,5 @@
 # Two M = 66 cells of the validation environment (Table 5.1, figure 5.14) by tempered SMC:
-# S = 12 and 20 at 0° and 90° (S = 12, 0° is easy, S = 20, 90° hard). smc is the default here (FPI-RT, M >= 8);
+# S = 12 and 20 at 0° and 90° (S = 12, 0° is easy, S = 20, 90° hard). smc is the default here (FPI-RT, M >= 7);
 # the block spells out its defaults.
 #   fpi-cl solve configs/solve/validation_m66_smc.yaml --format json
 weight: fpi-rt

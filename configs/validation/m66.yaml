@@ -4,7 +4,8 @@
 # SMC solver (8 runs of 1024 particles and one of 4096 per cell, the P-to-4P check built
 # in), beside path generation (unbiased, but its FPI-RT ESS is 1-4 here), its convergence
 # with the number of paths (1e6, 1e7, 1e8; 1e9 with --full) and the dissertation's
-# estimator. On a 2-core CPU smc takes ~2 min per cell (~1.7 h for the grid); generation
+# estimator. On a 2-core CPU smc takes ~2-4 min per cell (~3.5 h for the grid; m66_smc.yaml
+# runs 15 of its cells); generation
 # ~66 s per cell at 1e8 (--convergence-paths 1e6,1e7 keeps that part to ~6 min).
 title: "M = 66: FPI-RT by tempered SMC, beside path generation and its convergence"
 segments: 66

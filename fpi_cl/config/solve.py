@@ -164,7 +164,7 @@ class Smc(Strict):
 # (the unbiased estimator, bridge midpoint): there the generator's effective sample size
 # collapses (docs/method.md §5.7); generation stays the default for unit, FPI-SW, short
 # paths and the dissertation's estimators.
-SMC_DEFAULT_FROM_SEGMENTS = 8
+SMC_DEFAULT_FROM_SEGMENTS = 7
 
 
 def default_solver(data: dict) -> str:
