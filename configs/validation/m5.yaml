@@ -3,9 +3,10 @@
 # receiver 10 away on the x-axis, its direction rotated 0-180 deg about +z.
 # FPI-SW: quadrature (the truth) against angle integration and path generation, each
 # with the unbiased `measure` estimator and with the dissertation's `uniform` one;
-# FPI-RT: the same without a truth. `fpi-cl validate configs/validation/m5.yaml` takes
-# a few minutes on a 2-core CPU (10 million samples per cell and method).
-title: "M = 5: FPI-SW against quadrature, FPI-RT angle integration against generation"
+# FPI-RT: the same against its own quadrature (fpi_cl/analytic/fpi_rt_reference.py:
+# relative error ~1e-7, ~0.2 s per cell). `fpi-cl validate configs/validation/m5.yaml`
+# takes a few minutes on a 2-core CPU (10 million samples per cell and method).
+title: "M = 5: FPI-SW and FPI-RT against quadrature"
 segments: 5
 paths: 10000000           # samples per cell and Monte Carlo method
 seed: 1

@@ -3,10 +3,12 @@
 # receiver 10 away on the x-axis, its direction rotated 0-180 deg about +z.
 # FPI-SW: quadrature (the truth) against angle integration and path generation, each
 # with the unbiased `measure` estimator and with the dissertation's `uniform` one;
-# FPI-RT: the same without a truth. `fpi-cl validate configs/validation/m6.yaml` takes
-# a few minutes on a 2-core CPU (10 million samples per cell and method; the angle
+# FPI-RT: the same against its own quadrature (fpi_cl/analytic/fpi_rt_reference.py:
+# the recursion with FPI-RT joints, stated relative error <= 7e-3, 1-20 s per cell, about
+# 5 minutes for the grid). `fpi-cl validate configs/validation/m6.yaml` takes a few
+# minutes more on a 2-core CPU (10 million samples per cell and method; the angle
 # integration closes in ~1-70 % of them).
-title: "M = 6: FPI-SW against quadrature, FPI-RT angle integration against generation"
+title: "M = 6: FPI-SW and FPI-RT against quadrature"
 segments: 6
 paths: 10000000           # samples per cell and Monte Carlo method
 seed: 1

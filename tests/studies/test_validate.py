@@ -47,8 +47,11 @@ def test_shipped_configs_are_valid():
         assert p.read_text().startswith("#"), p
         cfg = load_validation_config(p)
         assert cfg.name == p.stem
-        assert cfg.sweep.arclength == [11, 12, 13, 14, 15, 16, 17, 18, 19, 20]
-        assert cfg.sweep.receiver_angle_deg == [0, 45, 90, 135, 180]
+        # the validation grid (m66_smc.yaml: 15 of its cells)
+        assert set(cfg.sweep.arclength) <= {11, 12, 13, 14, 15, 16, 17, 18, 19, 20}
+        assert set(cfg.sweep.receiver_angle_deg) <= {0, 45, 90, 135, 180}
+        if p.stem != "m66_smc":
+            assert len(cfg.sweep.arclength) == 10 and len(cfg.sweep.receiver_angle_deg) == 5
         assert cfg.medium.sigma_b == 0.1 and cfg.medium.epsilon == 0.075
         for weight in cfg.weights:
             for method in cfg.methods:
@@ -149,7 +152,7 @@ def test_writes_report_csv_json_and_plots(small_run):
         assert data.startswith(PNG_MAGIC) and len(data) > 10000
         assert f"]({png})" in report
     record = json.loads((out / "validation.json").read_text())
-    assert record[0]["name"] == "small" and len(record[0]["tables"]) == 9
+    assert record[0]["name"] == "small" and len(record[0]["tables"]) == 10   # + FPI-RT quadrature
     assert not list(out.glob(".*.tmp")) and not list((out / "csv").glob(".*.tmp"))
 
 

@@ -24,7 +24,7 @@ METHOD_TEXT = {
     "generation-dissertation": ("generation (dissertation midpoint)", "uniform",
                                 "**biased**: the method behind the dissertation's published tables"),
     "smc": ("smc (tempered SMC)", "measure",
-            "consistent estimate of G_M (error from the spread of independent runs)"),
+            "unbiased estimate of G_M (a pilot run fixes the schedule; error from the spread of independent runs)"),
 }
 WEIGHT_TEXT = {"fpi-sw": "FPI-SW", "fpi-rt": "FPI-RT"}
 DISSERTATION_TABLES = {

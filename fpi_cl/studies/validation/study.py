@@ -7,7 +7,8 @@ standard error s_x against a reference t with relative error s_t,
     z = (x - t) / sqrt((x s_x)² + (t s_t)²),
 
 computed from the ratio x/t so that values far outside double range compare exactly.
-FPI-SW is compared against its quadrature (the truth); FPI-RT has none, so its unbiased
+FPI-SW is compared against its quadrature (the truth), and so is FPI-RT at M = 5 and 6
+(fpi_cl/analytic/fpi_rt_reference.py); elsewhere FPI-RT has none, and its unbiased
 estimators are compared with each other (angles-measure against generation-measure).
 The uniform estimators (the dissertation's) estimate a different quantity: they are
 shown as ratios to the reference, with and without the random-flight normaliser K_M.
@@ -20,6 +21,7 @@ from dataclasses import dataclass, field
 from functools import cached_property, lru_cache
 from typing import Callable, Optional
 
+from fpi_cl.analytic.fpi_rt_reference import fpi_rt_reference
 from fpi_cl.analytic.fpi_sw_reference import fpi_sw_reference
 from fpi_cl.analytic.random_flight import log_normaliser
 from fpi_cl.errors import Interrupted
@@ -30,6 +32,7 @@ from fpi_cl.model.weights import sw_alpha
 
 LN10 = math.log(10.0)
 Z_LIMIT = 4.0          # agreement threshold, in standard errors
+FPI_RT_QUADRATURE_SEGMENTS = (5, 6)   # where FPI-RT has a quadrature (fpi_rt_reference)
 
 
 @dataclass
@@ -117,10 +120,10 @@ class Study:
 
 # --- running ---------------------------------------------------------------------------
 
-def quadrature_table(cfg: ValidationConfig, echo=None) -> Table:
-    """FPI-SW ground truth for every cell of the sweep."""
-    solve_cfg = cfg.solve_config("fpi-sw", "generation-measure")
-    table = Table("fpi-sw", "quadrature", None)
+def quadrature_table(cfg: ValidationConfig, echo=None, weight: str = "fpi-sw") -> Table:
+    """Ground truth for every cell of the sweep: FPI-SW's (M <= 6), or FPI-RT's (M = 5, 6)."""
+    solve_cfg = cfg.solve_config(weight, "generation-measure")
+    table = Table(weight, "quadrature", None)
     start = time.perf_counter()
     methods = set()
     for bc in boundary_conditions(solve_cfg):
@@ -129,7 +132,10 @@ def quadrature_table(cfg: ValidationConfig, echo=None) -> Table:
         if not bc.feasible:
             table.cells[key] = Cell(*key, False, None, None, "0")
             continue
-        ref = fpi_sw_reference(bc, sw_alpha(cfg.medium.sigma_b, cfg.medium.mu, bc.ds))
+        if weight == "fpi-rt":
+            ref = fpi_rt_reference(bc, cfg.medium)
+        else:
+            ref = fpi_sw_reference(bc, sw_alpha(cfg.medium.sigma_b, cfg.medium.mu, bc.ds))
         methods.add(ref.method)
         log10 = ref.log_value / LN10
         if math.isinf(ref.log_value) and ref.log_value > 0:
@@ -142,7 +148,8 @@ def quadrature_table(cfg: ValidationConfig, echo=None) -> Table:
     table.complete = True
     table.note = "; ".join(sorted(methods))
     if echo:
-        echo(f"{cfg.name}: FPI-SW quadrature of {len(table.cells)} cells in {table.seconds:.1f} s")
+        label = "FPI-RT" if weight == "fpi-rt" else "FPI-SW"
+        echo(f"{cfg.name}: {label} quadrature of {len(table.cells)} cells in {table.seconds:.1f} s")
     return table
 
 
@@ -177,7 +184,8 @@ def planned_runs(cfg: ValidationConfig, full: bool = False):
     runs = []
     for weight in cfg.weights:
         for method in cfg.methods:
-            if method == "quadrature" and weight != "fpi-sw":
+            if method == "quadrature" and not (
+                    weight == "fpi-sw" or (weight == "fpi-rt" and cfg.segments in FPI_RT_QUADRATURE_SEGMENTS)):
                 continue
             runs.append(("compare", weight, method, None if method == "quadrature" else cfg.paths))
     if cfg.convergence:
@@ -205,7 +213,7 @@ def run_study(cfg: ValidationConfig, source: str, device, full: bool = False,
     try:
         for section, weight, method, paths in planned_runs(cfg, full):
             if method == "quadrature":
-                study.tables.append(quadrature_table(cfg, echo))
+                study.tables.append(quadrature_table(cfg, echo, weight=weight))
                 continue
             try:
                 table = monte_carlo_table(cfg, weight, method, paths, device, progress)
