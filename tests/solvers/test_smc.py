@@ -267,3 +267,22 @@ def test_pilot_schedule_is_replayed_by_every_run(device):
               device=device)[0]
     assert a.extra["schedule"] == "adaptive" and a.extra["pilot_log10"] is None
     assert len({tuple(b) for b in a.extra["betas"]}) > 1
+
+
+@pytest.mark.opencl
+@pytest.mark.parametrize("segments,arclength,angle", [(5, 12.0, 0.0), (5, 16.0, 90.0), (6, 12.0, 0.0)])
+def test_fpi_rt_agrees_with_quadrature(device, segments, arclength, angle):
+    """FPI-RT with the dissertation's ε = 0.075 against the deterministic quadrature of
+    fpi_cl/analytic/fpi_rt_reference.py."""
+    from fpi_cl.analytic.fpi_rt_reference import fpi_rt_reference
+    cfg = smc_config(weight="fpi-rt", segments=segments, precision="double", arclength=None,
+                     sweep=dict(arclength=[arclength], receiver_angle_deg=[angle]),
+                     smc_keys=dict(moves_per_temperature=300, cess=0.9))
+    bc = first_bc(cfg)
+    truth = fpi_rt_reference(bc, cfg.medium)
+    r = solve(cfg, device=device)[0]
+    assert r.warning is None, r.warning
+    diff = r.log10 * math.log(10) - truth.log_value
+    se = math.hypot(r.rel_stderr, truth.log_error)
+    assert abs(math.expm1(diff)) < Z_MAX * se, (r.log10, truth.log_value / math.log(10), r.rel_stderr)
+    assert r.rel_stderr < 0.15
