@@ -349,7 +349,7 @@ class PerturbationSolver(SolverHost):
             return skipped
         plan, ws = chain_inputs(self.config, self.chain, bc, paths)
         per_set = self.chains_per_set(bc, plan.chains)
-        report = _ProgressScale(progress, paths, plan.chains * plan.moves_per_chain)
+        report = ProgressScale(progress, paths, plan.chains * plan.moves_per_chain)
         records, ok = [], []
         self.kernel_ns = 0
         start = time.perf_counter()
@@ -366,8 +366,9 @@ class PerturbationSolver(SolverHost):
         return chain_result(bc, est, plan, seconds, ws)
 
 
-class _ProgressScale:
-    """Reports moves as a share of `total` paths, so the bar fills exactly."""
+class ProgressScale:
+    """Reports units of work (moves, particles) as a share of `total` paths, so the bar
+    fills exactly."""
 
     def __init__(self, progress, total: int, moves: int):
         self.progress, self.total, self.moves = progress, total, max(moves, 1)

@@ -45,7 +45,7 @@ from fpi_cl.config.solve import Smc, SolveConfig
 from fpi_cl.errors import UserError
 from fpi_cl.model import records as logsum
 from fpi_cl.model.geometry import BoundaryCondition
-from fpi_cl.solvers.perturbation import ChainPlan, PerturbationSolver, attenuation_setup
+from fpi_cl.solvers.perturbation import ChainPlan, PerturbationSolver, ProgressScale, attenuation_setup
 from fpi_cl.solvers.result import Result, skip_infeasible
 
 PARTICLE_QUANTUM = 16          # particles per run: a multiple of the chains sharing blocks
@@ -91,7 +91,7 @@ def next_temperature(log_weight: np.ndarray, beta: float, cess: float) -> float:
             lo = mid
         else:
             hi = mid
-    return beta + max(lo, 1e-300) if lo > 0 else beta + hi
+    return beta + (lo if lo > 0 else hi)     # hi: the smallest step tried
 
 
 def systematic_resample(log_w: np.ndarray, u: float) -> np.ndarray:
@@ -229,20 +229,20 @@ class SmcSolver(PerturbationSolver):
         ws = attenuation_setup(self.config, bc)
         log_k = log_normaliser(bc)
         pilot_runs = 1 if s.schedule == "pilot" else 0
-        report = _RunProgress(progress, paths, (s.runs + pilot_runs) * p + s.check_runs * 4 * p)
+        report = ProgressScale(progress, paths, (s.runs + pilot_runs) * p + s.check_runs * 4 * p)
         self.kernel_ns = 0
         start = time.perf_counter()
         pilot = None
         if pilot_runs:      # chain ids after the main and check runs'
             pilot = self.run_once(bc, ws, s.runs + s.check_runs, p, seed, log_k)
-            report.finished(p)
+            report(p)
         main, check = [], []
         for r in range(s.runs):
             main.append(self.run_once(bc, ws, r, p, seed, log_k, pilot))
-            report.finished(p)
+            report(p)
         for r in range(s.check_runs):
             check.append(self.run_once(bc, ws, s.runs + r, 4 * p, seed, log_k, pilot))
-            report.finished(4 * p)
+            report(4 * p)
         seconds = time.perf_counter() - start
         self.last_kernel_seconds = self.kernel_ns * 1e-9
         return smc_result(bc, main, check, seconds, ws, log_k, pilot)
@@ -259,21 +259,6 @@ def check_memory(particles: int, s: Smc, bc: BoundaryCondition, itemsize: int) -
         raise UserError(f"smc.particles: {particles} particles of {bc.n_free} free steps need "
                         f"{need / 2 ** 30:.1f} GiB of paths on the device (at most "
                         f"{MAX_STATE_BYTES / 2 ** 30:.0f} GiB)")
-
-
-class _RunProgress:
-    """Counts a run's particles as done when it finishes, scaled to `total` paths."""
-
-    def __init__(self, progress, total: int, particles: int):
-        self.progress, self.total, self.particles = progress, total, max(particles, 1)
-        self.done, self.reported = 0, 0
-
-    def finished(self, particles: int) -> None:
-        self.done += particles
-        now = min(self.total, self.total * self.done // self.particles)
-        if self.progress and now > self.reported:
-            self.progress(now - self.reported)
-            self.reported = now
 
 
 @dataclass(frozen=True)

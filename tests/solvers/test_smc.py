@@ -201,7 +201,9 @@ def test_the_same_bits_for_any_lane_count_and_run_order(device):
 @pytest.mark.opencl
 def test_result_reports_runs_temperatures_and_stability(device):
     cfg = smc_config(weight="fpi-rt", segments=8, smc_keys=dict(runs=4, check_runs=1, particles=64))
-    r = solve(cfg, device=device)[0]
+    ticks = []
+    r = solve(cfg, device=device, progress=ticks.append)[0]
+    assert sum(ticks) == cfg.paths and len(ticks) > 1        # the bar fills, run by run
     assert r.paths == 4 * 64
     assert len(r.extra["run_log10"]) == 4 and len(r.extra["check_run_log10"]) == 1
     assert r.extra["check_particles"] == 256
