@@ -1,12 +1,30 @@
 """The `fpi-cl` command. `main` is the console script: it loads the commands (numpy,
 click, pydantic: a noticeable moment) inside the same Ctrl-C handling as the commands
 themselves, so an interrupt at any time ends with one line and exit code 130."""
+import signal
 import sys
 
 from fpi_cl.errors import EXIT_INTERRUPTED, caused_by_interrupt
 
+_interrupts = []
+
+
+def _note_interrupt(signum, frame):
+    _interrupts.append(signum)
+    signal.default_int_handler(signum, frame)
+
+
+def _quiet_after_interrupt(unraisable, _default=sys.unraisablehook):
+    # A Ctrl-C inside a library's constructor (pyopencl's kernel cache, for one) leaves a
+    # half-built object whose __del__ then fails; that is a consequence of the interrupt,
+    # already reported in one line, not a second error.
+    if not _interrupts:
+        _default(unraisable)
+
 
 def main():
+    signal.signal(signal.SIGINT, _note_interrupt)
+    sys.unraisablehook = _quiet_after_interrupt
     try:
         from fpi_cl.cli.app import main as group
     except BaseException as err:

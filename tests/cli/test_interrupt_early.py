@@ -53,3 +53,16 @@ def test_an_import_error_made_of_a_ctrl_c_is_an_interrupt():
     except ImportError as err:
         assert caused_by_interrupt(err)
     assert not caused_by_interrupt(ImportError("a real one"))
+
+
+def test_a_destructor_failing_after_a_ctrl_c_stays_quiet(monkeypatch):
+    """A Ctrl-C inside a constructor leaves a half-built object whose __del__ fails; after an
+    interrupt that report is dropped, before one it goes to Python's usual hook."""
+    import fpi_cl.cli as entry
+    reported = []
+    monkeypatch.setattr(entry, "_interrupts", [])
+    entry._quiet_after_interrupt("first", _default=reported.append)
+    with pytest.raises(KeyboardInterrupt):
+        entry._note_interrupt(signal.SIGINT, None)
+    entry._quiet_after_interrupt("second", _default=reported.append)
+    assert reported == ["first"]
