@@ -319,6 +319,75 @@ def write_grid(path, grid) -> None:
     write_atomic_with(path, write_and_verify, suffix=".vdb")
 
 
+# --- reading: the file's layout, before OpenVDB sees it -----------------------------------
+VDB_MAGIC = 0x56444220
+VDB_OLDEST_WITH_OFFSETS = 212      # file versions from here store each grid's byte range
+
+
+def check_vdb_layout(path: Path, where: str) -> None:
+    """Refuse a truncated or mangled .vdb file from its header and grid descriptors alone.
+
+    OpenVDB reads lengths from a short file as if they were data and allocates gigabytes
+    before it fails, so the byte ranges are checked here first: the header (magic, version,
+    UUID, file metadata), then per grid its name, type and the three offsets (grid, block,
+    end), which must lie in order inside the file; the next descriptor starts at the end
+    offset. Files without offsets (versions before 212) are left to OpenVDB."""
+    with open(path, "rb") as f:
+        _check_vdb_layout(f, Path(path).stat().st_size, path, where)
+
+
+def _check_vdb_layout(f, size: int, path, where: str) -> None:
+    pos = 0
+
+    def bad(what: str) -> UserError:
+        return UserError(f"{where}.file: {path} is not a readable OpenVDB file ({what})")
+
+    def take(count: int, what: str) -> bytes:
+        nonlocal pos
+        if count < 0 or pos + count > size:
+            raise bad(f"truncated: {what} runs past its {size} bytes")
+        if count > 1 << 20:
+            raise bad(f"a {what} of {count} bytes")
+        f.seek(pos)
+        pos += count
+        return f.read(count)
+
+    def number(fmt: str, what: str) -> int:
+        return struct.unpack("<" + fmt, take(struct.calcsize(fmt), what))[0]
+
+    def text(what: str) -> bytes:
+        return take(number("i", what), what)
+
+    if size < 8 or number("q", "the header") != VDB_MAGIC:
+        raise bad("no OpenVDB header")
+    version = number("I", "the header")
+    if version < VDB_OLDEST_WITH_OFFSETS:
+        return
+    number("I", "the header")
+    number("I", "the header")                   # library major and minor version
+    has_offsets = take(1, "the header")[0]
+    take(36, "the header")                      # UUID
+    for _ in range(number("i", "the file metadata")):
+        text("the file metadata")               # name
+        text("the file metadata")               # type
+        text("the file metadata")               # value
+    if not has_offsets:
+        return
+    grids = number("i", "the grid count")
+    if grids < 0:
+        raise bad(f"a grid count of {grids}")
+    for i in range(grids):
+        name = text(f"grid {i}'s name").decode("utf-8", "replace")[:40]
+        text(f"grid {name!r}'s type")
+        text(f"grid {name!r}'s instance parent")
+        start, block, end = (number("q", f"grid {name!r}'s offsets") for _ in range(3))
+        if not pos <= start <= block <= end:
+            raise bad(f"grid {name!r}'s offsets {start}, {block}, {end} are out of order")
+        if end > size:
+            raise bad(f"truncated: grid {name!r} ends at byte {end}, the file has {size}")
+        pos = end
+
+
 def default_voxel_size(points: np.ndarray) -> float:
     extent = float(np.max(points.max(axis=0) - points.min(axis=0)))
     if not extent > 0.0:

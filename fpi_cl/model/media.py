@@ -23,6 +23,7 @@ from pathlib import Path
 import numpy as np
 
 from fpi_cl.errors import UserError
+from fpi_cl.io.vdb import check_vdb_layout
 from fpi_cl.config.scene import RenderConfig, SphereObject, VdbObject
 
 MAX_GRID_VOXELS = 1 << 28      # 1 GiB of float32 per dense grid
@@ -78,10 +79,12 @@ def read_vdb_grid(path: Path, grid_name: str, where: str):
     import pyopenvdb as vdb
     if not path.is_file():
         raise UserError(f"{where}.file: no such file {path}")
+    check_vdb_layout(path, where)
     try:
         metas = vdb.readAllGridMetadata(str(path))
     except Exception as err:  # pyopenvdb raises its own types (IoError, ...)
-        raise UserError(f"{where}.file: {path} is not a readable OpenVDB file ({err})") from None
+        said = " ".join(str(err).split())[:80]     # its messages pad with runs of spaces
+        raise UserError(f"{where}.file: {path} is not a readable OpenVDB file ({said})") from None
     names = [m.name for m in metas]
     if grid_name not in names:
         has = ", ".join(repr(n) for n in names) or "no grids"
