@@ -18,9 +18,11 @@ UNIT_TOLERANCE = 1e-6
 # Samples are counted in float64 records, exact up to 2^53: the most paths one boundary
 # condition (or pixel) can take.
 MAX_PATHS = 2 ** 53
-# The generator's plan is compiled into every kernel (one entry per node, a path's steps
-# in private memory): build time and memory grow with M. 2^14 segments build in seconds.
-MAX_SEGMENTS = 1 << 14
+# Every solver and the renderer draw their paths (or their chains' first paths) from the
+# split generator, whose importance weights degenerate as the number of its small-span
+# nodes grows (docs/method.md §2.7): measured with W ≡ 1, M = 258 is still within ~3 SE of
+# the exact answer at 1e6 paths, M = 400 is 2.4x low at ESS 22, M = 600 five decades low.
+MAX_SEGMENTS = 258
 
 
 class Strict(BaseModel):
@@ -267,7 +269,8 @@ def _format_error(err: ValidationError) -> str:
         if loc == "segments" and op == ">=":
             msg += ": M < 4 leaves no path space"
         elif loc == "segments":
-            msg += ": the generator's plan is compiled into the kernels"
+            msg += (": beyond it the path generator's weights degenerate (with W = 1 at "
+                    "M = 600 its answer is 5 decades low; docs/method.md §2.7)")
     elif kind in ("model_type", "dict_type", "model_attributes_type"):
         msg = f"must be a mapping of keys (got {got!r})"
     elif kind.endswith("_type") or kind.endswith("_parsing"):

@@ -97,6 +97,20 @@ def test_segments_have_a_stated_limit():
     from fpi_cl.config.scene import parse_render_config
     from fpi_cl.config.solve import MAX_SEGMENTS
     for parse, base in ((parse_solve_config, {"arclength": 1e8}), (parse_render_config, {})):
-        with pytest.raises(UserError, match=r"segments: must be <= 16384 .*compiled into the kernels"):
-            parse({**base, "segments": 10 ** 7})
+        for too_many in (MAX_SEGMENTS + 1, 600, 10 ** 7):
+            with pytest.raises(UserError, match=r"segments: must be <= 258 .*generator's weights degenerate"):
+                parse({**base, "segments": too_many})
     assert parse_solve_config({"arclength": 1e5, "segments": MAX_SEGMENTS}).segments == MAX_SEGMENTS
+
+
+def test_the_issue_large_m_case_is_refused_with_its_reason(tmp_path):
+    """`weight: unit`, M = 1500, S = 3000 returned 0 with no valid path (the exact answer is
+    ~1e+1640): now one line and exit 2, naming segments and why."""
+    from tests.helpers import invoke
+    cfg = tmp_path / "m1500.yaml"
+    cfg.write_text("weight: unit\nsegments: 1500\narclength: 3000\nsolver: generation\n")
+    result = invoke("solve", cfg, "--out", tmp_path / "out.json")
+    assert result.exit_code == 2
+    line = result.stderr.strip()
+    assert "\n" not in line and "segments: must be <= 258" in line and "degenerate" in line
+    assert not (tmp_path / "out.json").exists()

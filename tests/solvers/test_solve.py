@@ -21,13 +21,15 @@ def test_device_estimate_equals_reference_in_double(device, weight):
 
 
 def test_values_far_past_double_range(device):
-    """M = 402 (the generator's memory does not grow with M): with W ≡ 1 the mean is
-    Δs^-3 (4π)^400 p_400 ~ 1e+435, far past 1e+308; device and reference agree on it."""
-    cfg = make_config(weight="unit", segments=402, arclength=402.0, paths=4096, precision="double",
-                      seed=2, receiver=dict(position=[22, 0, 0], direction=[1, 0, 0]))
+    """M = 258, the most segments allowed, W ≡ 1: the mean is Δs^-3 (4π)^256 p_256(|q|), and
+    with Δs = 1e-14 that is ~1e+318, past 1e+308; device and reference agree on it."""
+    ds = 1e-14
+    cfg = make_config(weight="unit", segments=258, arclength=258 * ds, paths=4096,
+                      precision="double", seed=2,
+                      receiver=dict(position=[22 * ds, 0, 0], direction=[1, 0, 0]))
     got = solve(cfg, device=device)[0]
     want = reference_estimate(cfg, first_bc(cfg), cfg.paths, cfg.seed)
-    assert got.log10 > 400
+    assert got.log10 > 310
     assert abs(got.log10 - want.log10) <= 1e-10 * got.log10
     assert got.value == want.value and got.value.endswith(f"e+{int(got.log10)}")
 
