@@ -101,14 +101,12 @@ class Sweep(Strict):
 
 
 def _integer(v):
-    # YAML reads 1e6 as a string and 1.0e6 as a float: accept both when integral.
+    # YAML 1.2 reads 1e6 as a float: accept floats when integral. Text is refused, as for
+    # the float keys: `segments: "6"` is a quoted string, not a number.
     if isinstance(v, bool):
         raise ValueError("must be an integer")
     if isinstance(v, str):
-        try:
-            v = float(v)
-        except ValueError:
-            raise ValueError("must be an integer") from None
+        raise ValueError(f"must be an integer, not text (got {v[:40]!r})")
     if isinstance(v, float):
         if not v.is_integer():
             raise ValueError("must be an integer")

@@ -114,3 +114,12 @@ def test_the_issue_large_m_case_is_refused_with_its_reason(tmp_path):
     line = result.stderr.strip()
     assert "\n" not in line and "segments: must be <= 258" in line and "degenerate" in line
     assert not (tmp_path / "out.json").exists()
+
+
+@pytest.mark.parametrize("key", ["segments", "paths", "seed"])
+def test_integers_given_as_text_are_refused(key):
+    """`segments: "6"` is a quoted string: refused like "0.1" for a float key (it was
+    silently read as 6); an integral float such as 1e6 is a number and stays accepted."""
+    with pytest.raises(UserError, match=rf"{key}: must be an integer, not text \('6'\)|{key}: must be an integer, not text \(got '6'\)"):
+        parse_solve_config({"arclength": 12.0, key: "6"})
+    assert getattr(parse_solve_config({"arclength": 12.0, key: 6e0}), key) == 6

@@ -260,7 +260,7 @@ def test_short_runs_warn(device):
 # --- the chain block ----------------------------------------------------------------------
 
 def test_chain_block_defaults_and_plan():
-    cfg = chain_config(chain=dict(length="1e3", burn_in=0))
+    cfg = chain_config(chain=dict(length=1e3, burn_in=0))
     assert (cfg.chain.length, cfg.chain.burn_in, cfg.chain.thinning, cfg.chain.reproject_every) == (1000, 0, 1, 100)
     plan = chain_plan(2500, cfg.chain)
     assert (plan.chains, plan.states_per_chain, plan.moves_per_chain) == (3, 834, 834)
@@ -270,6 +270,7 @@ def test_chain_block_defaults_and_plan():
 @pytest.mark.parametrize("chain, words", [
     (dict(length=0), "chain.length"), (dict(burn_in=-1), "chain.burn_in"),
     (dict(thinning=1.5), "chain.thinning"), (dict(lenght=10), "unknown key"),
+    (dict(length="1e3"), "chain.length: must be an integer, not text"),
 ])
 def test_bad_chain_block_names_the_key(chain, words):
     with pytest.raises(UserError, match=words.replace(".", r"\.")):
