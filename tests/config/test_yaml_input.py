@@ -73,7 +73,7 @@ def test_bad_values_are_quoted_briefly(tmp_path):
     assert "x" * 100 not in message
 
 
-@pytest.mark.parametrize("paths", [MAX_PATHS + 1, 1e19, "1e30", 10 ** 30])
+@pytest.mark.parametrize("paths", [MAX_PATHS + 1, 1e19, 1e30, 10 ** 30])
 def test_paths_have_a_stated_limit(paths):
     with pytest.raises(UserError, match=r"paths: must be <= 9007199254740992"):
         parse_solve_config({"arclength": 12, "paths": paths})
