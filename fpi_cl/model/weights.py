@@ -123,9 +123,13 @@ class BroadTable:
 
 def build_broad_table(lam: float, mu: float, eps: float, tolerance: float = TABLE_TOLERANCE,
                       max_size: int = 1 << 20) -> BroadTable:
-    """The smallest power-of-two table whose interpolated log K meets `tolerance`."""
+    """The smallest power-of-two table whose interpolated log K meets `tolerance`, or, where
+    the float32 rounding of the values (|log K| 2^-24) is above it, the table at which
+    doubling stops helping: interpolation error falls 4x per doubling, rounding does not
+    (at λ = 100 the tables went on doubling to 2^20 entries for 70 s at ~3e-6 throughout)."""
     size = 512
     c0, inv = narrow_c0(eps), 1.0 / (2.0 * eps * eps)
+    previous = None
     while True:
         t = np.linspace(0.0, T_MAX, size + 1)
         values = log_broad_series(t, lam, mu, eps)
@@ -135,8 +139,11 @@ def build_broad_table(lam: float, mu: float, eps: float, tolerance: float = TABL
         err = float(np.max(np.abs(table.log_joint(probe, c0, inv)
                                   - log_joint_series(np.sqrt(probe), lam, mu, eps))))
         table = BroadTable(values, size / T_MAX, size, err)
+        if previous is not None and err > 0.5 * previous.max_error:
+            return previous if previous.max_error <= err else table
         if err <= tolerance or size >= max_size:
             return table
+        previous = table
         size *= 2
 
 
