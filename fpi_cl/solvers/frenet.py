@@ -41,7 +41,8 @@ from fpi_cl.config.solve import SolveConfig
 from fpi_cl.errors import UserError
 from fpi_cl.model.geometry import BoundaryCondition
 from fpi_cl.model.records import record_add
-from fpi_cl.solvers.perturbation import attenuation_setup, chain_inputs, chain_result, reduce_chains
+from fpi_cl.solvers.perturbation import (ProgressScale, attenuation_setup, chain_inputs, chain_result,
+                                          reduce_chains)
 from fpi_cl.model.frame import frame_basis
 from fpi_cl.model.weights import joint_log_weight_fn
 from fpi_cl.model.weights import path_log_weight
@@ -243,16 +244,17 @@ class FrenetRootSolver:
         records = np.zeros((plan.chains, 6))
         records[:, 0] = -1.0e300
         attempts = failures = 0
+        # Burn-in moves count too: with few paths they are most of the run.
+        report = ProgressScale(progress, paths, plan.chains * plan.moves_per_chain)
         for c, ch in enumerate(chains):
             rec = records[c: c + 1]
             for t in range(1, plan.moves_per_chain + 1):
                 ch.step()
+                report(1)
                 if plan.burn_in < t and (t - plan.burn_in) % plan.thinning == 0:
                     lw = path_log_weight(ch.tangents[None, 1:-1], bc.source_direction,
                                          bc.receiver_direction, joint)
                     record_add(rec, lw)
-                    if progress:
-                        progress(1)
             attempts += ch.attempts
             failures += ch.failures
         seconds = time.perf_counter() - start

@@ -93,3 +93,21 @@ def test_bench_prints_all_three_solvers_in_one_run(device):
     only = bench.run(device=device, segments=(12,), paths=24, precisions=("float",), echo=lines.append,
                      solvers=("generation",))
     assert [r["solver"] for r in only] == ["generation"]
+
+
+def test_progress_counts_the_burn_in_and_fills_exactly(monkeypatch):
+    """With few paths the burn-in is most of the run: the bar moves through it (it stood
+    still for minutes at `paths: 4` and the default burn-in) and ends at `paths`."""
+    cfg = make_config(solver="frenet-root-solve", segments=12, paths=8, weight="fpi-rt",
+                      chain=dict(length=4, burn_in=12))
+    moves, seen = [], []
+    real_step = FrenetChain.step
+
+    def step(self):
+        moves.append(1)
+        real_step(self)
+    monkeypatch.setattr(FrenetChain, "step", step)
+    steps = []
+    solve(cfg, progress=lambda n: (steps.append(n), seen.append(len(moves))))
+    assert sum(steps) == 8
+    assert seen[0] <= 12, seen       # reported during the first chain's burn-in
