@@ -28,7 +28,7 @@ def _nonnegative_float(ctx, param, value):
 @click.argument("configs", nargs=-1, required=True, metavar="CONFIG...")
 @device_option
 @out_dir_option("renders", "Directory for NAME.exr, NAME.png, NAME_error.exr, NAME.json (made if missing).")
-@click.option("--paths-per-pixel", type=Count(1, MAX_PATHS), help="Paths per pixel (overrides the configs).")
+@click.option("--paths-per-pixel", type=Count(2, MAX_PATHS), help="Paths per pixel, at least 2 (overrides the configs).")
 @seed_option("configs")
 @click.pass_context
 def render_command(ctx, configs, device_spec, out_dir, paths_per_pixel, seed):

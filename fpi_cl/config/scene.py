@@ -15,7 +15,7 @@ from typing import Annotated, Literal, Optional, Union
 import numpy as np
 from pydantic import Field, ValidationError, field_validator, model_validator
 
-from fpi_cl.config.solve import (MAX_PATHS, MAX_SEGMENTS, Medium, Strict, _format_error, _integer, _power_of_two, _unit, _vector, read_yaml,
+from fpi_cl.config.solve import (MAX_COORDINATE, MAX_PATHS, MAX_SEGMENTS, MAX_WORK_GROUP, Medium, Strict, _format_error, _integer, _power_of_two, _unit, _vector, read_yaml,
                      validate_config)
 
 Vec3 = tuple[float, float, float]
@@ -38,8 +38,8 @@ class Receiver(Strict):
     center: Vec3 = (0.0, 0.0, 10.0)
     normal: Vec3 = (0.0, 0.0, 1.0)
     up: Vec3 = (0.0, 1.0, 0.0)
-    width: float = Field(4.0, gt=0.0, allow_inf_nan=False, strict=True)
-    height: float = Field(4.0, gt=0.0, allow_inf_nan=False, strict=True)
+    width: float = Field(4.0, gt=0.0, le=MAX_COORDINATE, allow_inf_nan=False, strict=True)
+    height: float = Field(4.0, gt=0.0, le=MAX_COORDINATE, allow_inf_nan=False, strict=True)
     pixels: tuple[int, int] = (33, 33)
     integrate: Literal["irradiance", "average"] = "irradiance"
 
@@ -82,7 +82,7 @@ class Arclength(Strict):
 
 
 class Transform(Strict):
-    scale: float = Field(1.0, gt=0.0, allow_inf_nan=False, strict=True)
+    scale: float = Field(1.0, gt=0.0, le=MAX_COORDINATE, allow_inf_nan=False, strict=True)
     translate: Vec3 = (0.0, 0.0, 0.0)
 
     _t = field_validator("translate", mode="before")(lambda cls, v: _vec(v))
@@ -91,7 +91,7 @@ class Transform(Strict):
 class SphereObject(Strict):
     type: Literal["sphere"]
     center: Vec3
-    radius: float = Field(gt=0.0, allow_inf_nan=False, strict=True)
+    radius: float = Field(gt=0.0, le=MAX_COORDINATE, allow_inf_nan=False, strict=True)
     sigma_a: float = Field(0.0, ge=0.0, allow_inf_nan=False, strict=True)
     sigma_b: float = Field(0.0, ge=0.0, allow_inf_nan=False, strict=True)
 
@@ -131,7 +131,7 @@ class Output(Strict):
 
 class RenderConfig(Strict):
     segments: int = Field(66, ge=5, le=MAX_SEGMENTS)
-    paths_per_pixel: int = Field(20000, ge=1, le=MAX_PATHS)
+    paths_per_pixel: int = Field(20000, ge=2, le=MAX_PATHS)   # one path has no standard error
     seed: int = Field(1, ge=0, lt=2 ** 64)
     precision: Literal["float", "double"] = "float"
     # The path generator's split proposal, as for solves (docs/method.md §2).
@@ -146,8 +146,8 @@ class RenderConfig(Strict):
     media_mixing: Literal["replace", "add"] = "replace"
     output: Output = Output()
     # Tuning that never changes the numbers.
-    batch_paths: Optional[int] = Field(None, ge=1)
-    work_group_size: Optional[int] = Field(None, ge=1)
+    batch_paths: Optional[int] = Field(None, ge=1, le=MAX_PATHS)
+    work_group_size: Optional[int] = Field(None, ge=1, le=MAX_WORK_GROUP)
 
     _ints = field_validator("segments", "paths_per_pixel", "seed", "batch_paths",
                             "work_group_size", mode="before")(

@@ -18,6 +18,11 @@ UNIT_TOLERANCE = 1e-6
 # Samples are counted in float64 records, exact up to 2^53: the most paths one boundary
 # condition (or pixel) can take.
 MAX_PATHS = 2 ** 53
+# Coordinates and lengths (world units): squares and products of a few of them must stay
+# far inside double range; nothing physical needs more than 1e30 units.
+MAX_COORDINATE = 1e30
+# Work-group sizes: a tuning key (devices take at most 256-4096); anything larger is a typo.
+MAX_WORK_GROUP = 1 << 12
 # Every solver and the renderer draw their paths (or their chains' first paths) from the
 # split generator, whose importance weights degenerate as the number of its small-span
 # nodes grows (docs/method.md §2.7): measured with W ≡ 1, M = 258 is still within ~3 SE of
@@ -38,6 +43,8 @@ def _vector(v, name="vector"):
             raise ValueError("must be a list of 3 numbers")
         if not math.isfinite(c):
             raise ValueError("must be finite")
+        if abs(c) > MAX_COORDINATE:
+            raise ValueError(f"coordinates must be at most {MAX_COORDINATE:g} in magnitude (got {c:g})")
         out.append(float(c))
     return tuple(out)
 
@@ -198,8 +205,8 @@ class SolveConfig(Strict):
     chain: Optional[Chain] = None     # solver: perturbation only; defaults when absent
     smc: Optional[Smc] = None         # solver: smc only; defaults when absent
     # Tuning that never changes the numbers (results are independent of both).
-    batch_paths: Optional[int] = Field(None, ge=1)
-    work_group_size: Optional[int] = Field(None, ge=1)
+    batch_paths: Optional[int] = Field(None, ge=1, le=MAX_PATHS)
+    work_group_size: Optional[int] = Field(None, ge=1, le=MAX_WORK_GROUP)
 
     _ints = field_validator("segments", "paths", "seed", "batch_paths", "work_group_size",
                             mode="before")(lambda cls, v: None if v is None else _integer(v))

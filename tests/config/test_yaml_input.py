@@ -123,3 +123,32 @@ def test_integers_given_as_text_are_refused(key):
     with pytest.raises(UserError, match=rf"{key}: must be an integer, not text \('6'\)|{key}: must be an integer, not text \(got '6'\)"):
         parse_solve_config({"arclength": 12.0, key: "6"})
     assert getattr(parse_solve_config({"arclength": 12.0, key: 6e0}), key) == 6
+
+
+@pytest.mark.parametrize("changes, words", [
+    ({"receiver": {"width": 1e300}}, "receiver.width: must be <= 1e+30"),
+    ({"receiver": {"center": [0, 0, 1e300]}}, "receiver.center: coordinates must be at most 1e+30"),
+    ({"objects": [{"type": "sphere", "center": [0, 0, 10], "radius": 1e300, "sigma_b": 0.5}]},
+     "radius: must be <= 1e+30"),
+    ({"paths_per_pixel": 1}, "paths_per_pixel: must be >= 2"),
+    ({"work_group_size": 1 << 40}, "work_group_size: must be <= 4096"),
+    ({"batch_paths": 1e300}, "batch_paths: must be <= 9007199254740992"),
+])
+def test_render_sizes_have_stated_limits(changes, words):
+    """Each was a traceback (radius 1e300), a numpy overflow warning above the error
+    (width or centre 1e300), an error image of NaN (one path per pixel), or silently taken
+    (a work-group of 2^40)."""
+    from fpi_cl.config.scene import parse_render_config
+    with pytest.raises(UserError) as err:
+        parse_render_config(changes)
+    assert words in str(err.value) and "\n" not in str(err.value), str(err.value)
+
+
+@pytest.mark.parametrize("changes, words", [
+    ({"source": {"position": [1e300, 0, 0], "direction": [1, 0, 0]}}, "source.position: coordinates must be at most 1e+30"),
+    ({"work_group_size": 1 << 40}, "work_group_size: must be <= 4096"),
+])
+def test_solve_sizes_have_stated_limits(changes, words):
+    with pytest.raises(UserError) as err:
+        parse_solve_config({"arclength": 12.0, **changes})
+    assert words in str(err.value), str(err.value)
