@@ -131,10 +131,10 @@ class Chain(Strict):
     """Markov-chain settings of `solver: perturbation` (docs/method.md §5): each chain records
     `length` states, one every `thinning` crankshaft moves after `burn_in` moves, and
     re-projects its path onto the constraints every `reproject_every` moves (0: never)."""
-    length: int = Field(10_000, ge=1)
-    burn_in: int = Field(1_000, ge=0)
-    thinning: int = Field(1, ge=1)
-    reproject_every: int = Field(100, ge=0)
+    length: int = Field(10_000, ge=1, le=MAX_PATHS)
+    burn_in: int = Field(1_000, ge=0, le=MAX_PATHS)
+    thinning: int = Field(1, ge=1, le=MAX_PATHS)
+    reproject_every: int = Field(100, ge=0, le=MAX_PATHS)
 
     _ints = field_validator("length", "burn_in", "thinning", "reproject_every",
                             mode="before")(lambda cls, v: _integer(v))

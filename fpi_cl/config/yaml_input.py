@@ -47,9 +47,20 @@ for _tag, _pattern, _first in _CORE_RESOLVERS:
     StrictLoader.add_implicit_resolver(_tag, re.compile(_pattern), list(_first))
 
 
+MAX_INT_DIGITS = 40     # far past any count or seed (2^64 has 20 digits)
+
+
 def _construct_int(loader, node):
+    # An explicit !!int tag can put any text here; long digit strings are refused before
+    # Python's own conversion limit turns them into a traceback.
     text = loader.construct_scalar(node)
-    return int(text, 0) if text[:2] in ("0o", "0x") else int(text, 10)
+    digits = text.lstrip("+-")
+    if len(digits) > MAX_INT_DIGITS:
+        raise ConstructorError(None, None, f"an integer of {len(digits)} digits", node.start_mark)
+    try:
+        return int(text, 0) if digits[:2] in ("0o", "0x") else int(text, 10)
+    except ValueError:
+        raise ConstructorError(None, None, f"{_quote(text)} is not an integer", node.start_mark) from None
 
 
 def _construct_float(loader, node):
@@ -58,7 +69,10 @@ def _construct_float(loader, node):
         return float("-inf") if text.startswith("-") else float("inf")
     if text == ".nan":
         return float("nan")
-    return float(text)
+    try:
+        return float(text)
+    except ValueError:        # an explicit !!float tag on text that is no number
+        raise ConstructorError(None, None, f"{_quote(text)} is not a number", node.start_mark) from None
 
 
 def _construct_mapping(loader, node, deep=False):
@@ -114,8 +128,9 @@ def load_yaml_text(text: str, source: str):
         raise UserError(f"{source}: larger than {MAX_BYTES // 1024} KiB; a config is a few lines")
     if "\0" in text:
         raise UserError(f"{source}: holds a NUL character; a config is text")
-    loader = StrictLoader(text)
+    loader = None
     try:
+        loader = StrictLoader(text)     # reads the text: a control character fails here
         try:
             root = loader.get_single_node()
         except RecursionError:
@@ -128,9 +143,12 @@ def load_yaml_text(text: str, source: str):
         mark = getattr(err, "problem_mark", None)
         where = f" at line {mark.line + 1}" if mark is not None else ""
         problem = getattr(err, "problem", None) or "invalid YAML"
+        if isinstance(err, yaml.reader.ReaderError):     # a control character, bad encoding
+            problem = f"character U+{err.character:04X} at position {err.position} is not allowed in YAML"
         raise UserError(f"{source}: invalid YAML{where}: {problem}") from None
     finally:
-        loader.dispose()
+        if loader is not None:
+            loader.dispose()
 
 
 def read_yaml(path):

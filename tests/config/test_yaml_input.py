@@ -152,3 +152,22 @@ def test_solve_sizes_have_stated_limits(changes, words):
     with pytest.raises(UserError) as err:
         parse_solve_config({"arclength": 12.0, **changes})
     assert words in str(err.value), str(err.value)
+
+
+@pytest.mark.parametrize("text, words", [
+    ("paths: 2000\nseed: \x01\n", "character U+0001 at position"),
+    ("paths: " + "1" * 5000 + "\n", "an integer of 5000 digits"),
+    ("paths: !!int 1.5\n", "'1.5' is not an integer"),
+    ("arclength: !!float twelve\n", "'twelve' is not a number"),
+])
+def test_yaml_scalars_that_were_tracebacks(text, words):
+    with pytest.raises(UserError) as err:
+        load_yaml_text(text, "c.yaml")
+    assert str(err.value).startswith("c.yaml: invalid YAML") and words in str(err.value)
+    assert "\n" not in str(err.value)
+
+
+def test_chain_sizes_have_a_limit():
+    """chain.length 1e300 was taken (a run with no chain at all)."""
+    with pytest.raises(UserError, match=r"chain.length: must be <= 9007199254740992"):
+        parse_solve_config({"arclength": 12.0, "solver": "perturbation", "chain": {"length": 1e300}})
