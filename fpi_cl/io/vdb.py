@@ -42,8 +42,9 @@ def read_obj(path: Path):
                     points.append([float(x) for x in parts[1:4]])
                 elif parts[0] == "f":
                     idx = [int(p.split("/")[0]) for p in parts[1:]]
-                    # 1-based; negative indices count back from the latest vertex
-                    faces.append([i - 1 if i > 0 else len(points) + i for i in idx])
+                    # 1-based; negative indices count back from the latest vertex; an index
+                    # beyond any vertex (even 2^70) is caught when the faces are checked
+                    faces.append([min(i - 1, 1 << 62) if i > 0 else max(len(points) + i, -1) for i in idx])
             except (ValueError, IndexError):
                 raise UserError(f"{path}: line {line_no}: cannot read {parts[0]!r} record") from None
     return np.array(points, float).reshape(-1, 3), _triangulate(faces)

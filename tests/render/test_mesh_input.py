@@ -69,3 +69,12 @@ def test_fuzzed_meshes_read_or_fail_cleanly(tmp_path, writer, suffix):
         assert tris.ndim == 2 and tris.shape[1] == 3 and 0 <= tris.min() and tris.max() < len(points)
         outcomes["mesh"] += 1
     assert outcomes["error"] > 10      # the mutations do break files
+
+
+@pytest.mark.parametrize("index", [str(2 ** 70), str(-2 ** 70)])
+def test_face_indices_past_int64_are_one_line(tmp_path, index):
+    """A face index of 2^70 overflowed numpy's int64 (a traceback); it is a missing vertex."""
+    path = tmp_path / "m.obj"
+    path.write_text(f"v 0 0 0\nv 1 0 0\nv 0 1 0\nf 1 2 {index}\n")
+    with pytest.raises(UserError, match="a face refers to a vertex that does not exist"):
+        read_mesh(path)
