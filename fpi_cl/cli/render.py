@@ -30,11 +30,16 @@ def _nonnegative_float(ctx, param, value):
 @out_dir_option("renders", "Directory for NAME.exr, NAME.png, NAME_error.exr, NAME.json (made if missing).")
 @click.option("--paths-per-pixel", type=Count(2, MAX_PATHS), help="Paths per pixel, at least 2 (overrides the configs).")
 @seed_option("configs")
+@click.option("--time-limit", type=float, callback=_positive_float, metavar="SECONDS",
+              help="Stop each render after the pass that would end past this many seconds "
+                   "(at least one pass) and write the passes done.")
 @click.pass_context
-def render_command(ctx, configs, device_spec, out_dir, paths_per_pixel, seed):
+def render_command(ctx, configs, device_spec, out_dir, paths_per_pixel, seed, time_limit):
     """Render the scenes of the YAML CONFIGs: a beam emitter, an image-plane receiver and
     volumes (spheres, OpenVDB grids). Every config is checked before the first render
-    starts; Ctrl-C keeps the renders that finished."""
+    starts. Samples are added to every pixel in passes: Ctrl-C keeps the renders that
+    finished and writes the one in progress from its passes done (marked `interrupted` in
+    NAME.json)."""
     from fpi_cl.device.opencl import open_device
     import numpy as np
 
@@ -61,17 +66,26 @@ def render_command(ctx, configs, device_spec, out_dir, paths_per_pixel, seed):
         progress = LazyProgress(cols * rows * sc.config.paths_per_pixel,
                                 f"rendering {sc.config.output.name}")
         try:
-            files, line = render_scene(sc, dev, out, progress)
+            files, line, result = render_scene(sc, dev, out, progress, time_limit)
         except KeyboardInterrupt:
             progress.close()
             click.echo(f"interrupted: {done} of {len(scenes)} renders finished"
                        + (f" (in {out})" if done else "")
-                       + f"; nothing was written for {sc.config.output.name}", err=True)
+                       + f"; nothing was written for {sc.config.output.name} (no pass had finished)",
+                       err=True)
             ctx.exit(EXIT_INTERRUPTED)
         finally:
             progress.close()
+        passes = result.extra["passes"]
+        cut = (f" (cut short by the time limit: {passes['done']} of {passes['planned']} passes)"
+               if result.extra["interrupted"] == "time limit" else "")
+        click.echo(f"{files['png']}: {line}{cut}")
+        if result.extra["interrupted"] == "ctrl-c":
+            click.echo(f"interrupted: {done} of {len(scenes)} renders finished; "
+                       f"{sc.config.output.name} written from {passes['done']} of "
+                       f"{passes['planned']} passes (in {out})", err=True)
+            ctx.exit(EXIT_INTERRUPTED)
         done += 1
-        click.echo(f"{files['png']}: {line}")
     click.echo(f"images in {out}/ (NAME.png: log value; NAME.exr: linear value; "
                f"NAME_error.exr: relative standard error; NAME.json: details)")
 

@@ -32,6 +32,7 @@ from fpi_cl.model.weights import fit_joint_weights, log_joint_series, phase_norm
 from fpi_cl.solvers.generation import WEIGHT_CODES, generator_defines, seed_args
 
 WEIGHT_ERROR_LIMIT = 1e-5   # docs/method.md §3: relative error of W_S
+PASSES = 16                 # a render's passes: what Ctrl-C or --time-limit can keep
 ESS_QUANTILES = (0.0, 0.01, 0.1, 0.5, 0.9, 1.0)
 PHILOX_LAYOUT = ("key = seed; counter = (sample index, 0, draw block, stream = pixel index); "
                  "pixels row-major from the top-left; a path draws u_theta, u_phi, u_S, then "
@@ -98,6 +99,11 @@ class RenderResult:
             w.append(f"{s['zero_pixels']} pixels have no valid sample (value 0)")
         if self.estimates.bad:
             w.append(f"{self.estimates.bad} samples had NaN or +Inf weights and were dropped")
+        passes = self.extra.get("passes")
+        if self.extra.get("interrupted") and passes:
+            w.append(f"interrupted ({self.extra['interrupted']}) after {passes['done']} of "
+                     f"{passes['planned']} passes: {passes['paths_per_pixel_done']} of "
+                     f"{self.config.paths_per_pixel} paths per pixel")
         if self.weights.get("max_error", 0.0) > WEIGHT_ERROR_LIMIT:
             w.append(f"joint weight error {self.weights['max_error']:.2g} > {WEIGHT_ERROR_LIMIT:g}")
         return w
@@ -119,6 +125,7 @@ class RenderResult:
             "pixels": list(self.config.receiver.pixels),
             "paths": self.paths,
             "paths_per_pixel": self.config.paths_per_pixel,
+            "sampler": "generator",     # ω, S, then a path from the split generator (§6.3)
             "philox": PHILOX_LAYOUT,
             "orientation": "row 0 at the +up edge; columns along up x normal",
             "seconds": self.seconds,
@@ -287,24 +294,65 @@ class Renderer:
 
     # --- the render --------------------------------------------------------------------
 
-    def run(self, progress: Optional[Callable[[int], None]] = None) -> RenderResult:
-        """One reduction row per pixel: pixel p owns a power-of-two block of work-items,
-        work-item c of it evaluates samples [16c, 16c + 16) of that pixel."""
+    def pass_plan(self) -> tuple[int, int, int]:
+        """(items per pixel, items per pass, passes that hold samples). Every pixel owns a
+        power-of-two block of items; a pass is an aligned power-of-two part of each block,
+        at most PASSES of them, and passes past the last sample hold only empty records."""
+        spp = self.config.paths_per_pixel
+        per_pixel = pow2_at_least(-(-spp // CHUNK))
+        per_pass = max(1, per_pixel // PASSES)
+        return per_pixel, per_pass, -(-spp // (per_pass * CHUNK))
+
+    def run(self, progress: Optional[Callable[[int], None]] = None,
+            time_limit: Optional[float] = None) -> RenderResult:
+        """One reduction row per pixel, pass by pass: pass k adds samples
+        [k B C, (k + 1) B C) to every pixel (B items per pass, C = 16 samples per item).
+        Each pass's per-pixel records are subtrees of the pixel's canonical tree, folded in
+        pass order, so the finished image has the same bits as one pass, and an image cut
+        short after k passes those of a render of the first k passes' samples.
+
+        Ctrl-C during a pass, or `time_limit` seconds (checked between passes, at least one
+        pass), keeps the passes done: the result is marked `interrupted`. Ctrl-C before the
+        first pass has finished raises KeyboardInterrupt."""
         c = self.config
         spp, n_pix = c.paths_per_pixel, self.plane.n_pixels
-        per_pixel = pow2_at_least(-(-spp // CHUNK))
+        per_pixel, per_pass, passes = self.pass_plan()
         kernel = self.kernel("render")
-        group = min(self.host.work_group(kernel, c.work_group_size), per_pixel)
-        args = {"n_pixels": n_pix, "items_log2": per_pixel.bit_length() - 1, "spp": spp,
+        group = min(self.host.work_group(kernel, c.work_group_size), per_pass)
+        size = first_launch_items(c.batch_paths, group)
+        args = {"n_pixels": n_pix, "items_log2": per_pass.bit_length() - 1, "spp": spp,
                 **seed_args(c.seed), **self.plane_args(), **self.scene_args(),
                 **self.media_args(), **self.weight_args()}
-        run = reduce_rows(self.host, kernel, args, rows=n_pix, row_items=per_pixel, row_samples=spp,
-                          group=group, size=first_launch_items(c.batch_paths, group),
-                          progress=progress)
-        seconds = {"setup": self.setup_seconds, "build": self.build_seconds,
-                   "render": run.seconds, "kernel": run.kernel_seconds}
-        est = PixelEstimates.from_records(run.records, (self.plane.rows, self.plane.columns))
-        return RenderResult(c, run.records, est, self.device.label, seconds, dict(self.weights))
+        folded = logsum.PairwiseStream()
+        done, interrupted, seconds, kernel_seconds = 0, None, 0.0, 0.0
+        start = time.perf_counter()
+        for k in range(passes):
+            if done and time_limit is not None and (time.perf_counter() - start) * (done + 1) / done > time_limit:
+                interrupted = "time limit"
+                break
+            first_sample = k * per_pass * CHUNK
+            try:
+                run = reduce_rows(self.host, kernel, {**args, "pass_first_item": k * per_pass},
+                                  rows=n_pix, row_items=per_pass,
+                                  row_samples=min(spp - first_sample, per_pass * CHUNK),
+                                  group=group, size=size, progress=progress)
+            except KeyboardInterrupt:
+                if not done:
+                    raise
+                interrupted = "ctrl-c"
+                break
+            folded.push(run.records, 0)
+            done += 1
+            seconds += run.seconds
+            kernel_seconds += run.kernel_seconds
+        records = folded.total()
+        timings = {"setup": self.setup_seconds, "build": self.build_seconds,
+                   "render": seconds, "kernel": kernel_seconds}
+        est = PixelEstimates.from_records(records, (self.plane.rows, self.plane.columns))
+        extra = {"passes": {"done": done, "planned": passes,
+                            "paths_per_pixel_done": min(spp, done * per_pass * CHUNK)},
+                 "interrupted": interrupted}
+        return RenderResult(c, records, est, self.device.label, timings, dict(self.weights), extra)
 
 
 @dataclass(frozen=True)
@@ -386,16 +434,19 @@ def summary_line(result: RenderResult) -> str:
 
 
 def render_scene(scene: PreparedScene, device, out_dir,
-                 progress: Optional[Callable[[int], None]] = None):
+                 progress: Optional[Callable[[int], None]] = None,
+                 time_limit: Optional[float] = None):
     """Render and write NAME.exr, NAME.png, NAME_error.exr, NAME.json into out_dir.
-    Returns (paths of the files, a one-line summary). KeyboardInterrupt writes nothing."""
+    Returns (paths of the files, a one-line summary, the result). A render cut short by
+    Ctrl-C or the time limit writes the passes done (the result says `interrupted`);
+    KeyboardInterrupt before the first pass has finished writes nothing."""
     from fpi_cl.io.images import write_render
-    result = Renderer(scene.config, device, media=scene.media).run(progress)
+    result = Renderer(scene.config, device, media=scene.media).run(progress, time_limit)
     t0 = time.perf_counter()
     sidecar = result.sidecar(scene.source)
     files = write_render(out_dir, scene.config.output.name, result.log10, result.rel_stderr, sidecar)
     result.seconds["write"] = time.perf_counter() - t0
-    return files, summary_line(result)
+    return files, summary_line(result), result
 
 
 def as_render_config(config) -> tuple[RenderConfig, Path, Optional[str]]:
@@ -408,10 +459,12 @@ def as_render_config(config) -> tuple[RenderConfig, Path, Optional[str]]:
 
 def render(config, device=None, out: Optional[str] = None,
            progress: Optional[Callable[[int], None]] = None,
-           paths_per_pixel: Optional[int] = None, seed: Optional[int] = None) -> RenderResult:
+           paths_per_pixel: Optional[int] = None, seed: Optional[int] = None,
+           time_limit: Optional[float] = None) -> RenderResult:
     """Render `config` (a RenderConfig, a dict or a YAML path). `device`: a Device or a
     --device spec. With `out`, writes NAME.exr, NAME.png, NAME_error.exr, NAME.json there
-    (atomically). Raises Interrupted([]) on Ctrl-C."""
+    (atomically). Ctrl-C or `time_limit` seconds after the first pass return the passes
+    done (`result.extra["interrupted"]`); Ctrl-C before it raises Interrupted([])."""
     from fpi_cl.device.opencl import Device, open_device
     from fpi_cl.io.images import write_render
     cfg, base, source = as_render_config(config)
@@ -420,7 +473,7 @@ def render(config, device=None, out: Optional[str] = None,
         cfg = parse_render_config({**cfg.model_dump(exclude_none=True), **updates}, source or "config")
     dev = device if isinstance(device, Device) else open_device(device)
     try:
-        result = Renderer(cfg, dev, base).run(progress)
+        result = Renderer(cfg, dev, base).run(progress, time_limit)
     except KeyboardInterrupt:
         raise Interrupted([]) from None
     if out is not None:

@@ -183,11 +183,11 @@ def test_interrupt_keeps_finished_renders(tmp_path, monkeypatch):
     real_run = Renderer.run
     calls = []
 
-    def run(self, progress=None):
+    def run(self, progress=None, time_limit=None):
         calls.append(self.config.output.name)
         if len(calls) == 2:
             raise KeyboardInterrupt
-        return real_run(self, progress)
+        return real_run(self, progress, time_limit)
 
     monkeypatch.setattr(Renderer, "run", run)
     out = tmp_path / "out"

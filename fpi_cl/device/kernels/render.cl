@@ -15,8 +15,10 @@
 //
 // Random numbers: key = seed; counter = (sample index, 0, draw block, stream = pixel
 // index). A path draws u_θ, u_φ, u_S, then the generator's uniforms.
-// Work-item i covers samples [c C, (c + 1) C) of pixel i >> items_log2, c = its low
-// bits (C = FPI_CHUNK); records merge along the canonical pairwise tree (records.clh).
+// A launch belongs to one pass: work-item i covers samples [c C, (c + 1) C) of pixel
+// i >> items_log2, c = pass_first_item + its low bits (C = FPI_CHUNK); a pass is an
+// aligned power-of-two block of every pixel's items, so its records are subtrees of the
+// canonical pairwise tree (records.clh) and passes merge into the same bits as one run.
 //
 // Weights (docs/method.md §3): each joint j at x_{j+1} gets K(λ(x_{j+1}), |T_{j+1} - T_j|²) with
 // λ = σ_b Δs N_p from the local σ_b (weights.clh), and each segment i the
@@ -30,7 +32,7 @@
 #include "records.clh"
 
 __kernel void render(const ulong first_item, const ulong n_pixels, const uint items_log2,
-                     const ulong spp, const uint key_lo, const uint key_hi,
+                     const ulong pass_first_item, const ulong spp, const uint key_lo, const uint key_hi,
                      PLANE_ARGS, SCENE_ARGS, MEDIA_ARGS, WEIGHT_PARAM_ARGS,
                      __global double *group_records, __local double *scratch)
 {
@@ -40,7 +42,7 @@ __kernel void render(const ulong first_item, const ulong n_pixels, const uint it
     Record rec = record_empty();
     ulong item = first_item + get_global_id(0);
     ulong pixel = item >> items_log2;
-    ulong first_sample = (item & ((1UL << items_log2) - 1UL)) * FPI_CHUNK;
+    ulong first_sample = (pass_first_item + (item & ((1UL << items_log2) - 1UL))) * FPI_CHUNK;
     if (pixel < n_pixels) {
         vec3 xr = pixel_centre(pixel, columns, corner4, col_step4, row_step4);
         for (int j = 0; j < FPI_CHUNK; j += FPI_LANES) {
