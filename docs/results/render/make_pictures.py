@@ -1,19 +1,23 @@
-"""The README's render pictures: rows of the PNGs that `make renders` writes to renders/,
-each pixel shown as a 6 x 6 block (nearest neighbour), grouped like chapter 6's figures;
-and rows of ratio images, log10(value / value of the empty scene) from the EXRs, on one
-grey scale per row (black: the largest loss, white: the largest gain). The empty scenes
-(*_none.yaml) use the same seed, hence the same random numbers, so the ratio shows what
-the object changes with most of the sampling noise cancelled.
+"""The README's render pictures, from the NAME.exr / NAME_error.exr / NAME.json sets that
+`make renders` writes to renders/, grouped like chapter 6's figures.
+
+Per group, one figure: each scene's log10 value (its own colour bar, like the
+dissertation's per-image normalisation) above its relative standard error per pixel
+(one shared colour bar, capped at 1); axes in world units on the receiving plane, centred
+on the receiver (x along up × normal, y along up, as the images are stored). Ratio
+figures show log10(value / value of the empty scene) on one shared scale per row. The
+empty scenes (*_none.yaml) use the same seed, hence the same random numbers, so the ratio
+shows what the object changes with most of the sampling noise cancelled.
 
     make renders && .venv/bin/python docs/results/render/make_pictures.py [RENDER_DIR]
 """
 from __future__ import annotations
 
+import json
 import sys
 from pathlib import Path
 
 import numpy as np
-import OpenImageIO as oiio
 
 HERE = Path(__file__).resolve().parent
 GROUPS = {
@@ -34,62 +38,115 @@ RATIOS = {
     "cloud_below_low_ratio": ("cloud_below_none", GROUPS["cloud_below_low"]),
     "cloud_below_high_ratio": ("cloud_below_none", GROUPS["cloud_below_high"]),
 }
-SCALE, GAP, GREY = 6, 6, 255
+ERROR_CAP = 1.0
+PANEL_INCHES = 2.6
 
 
-def read_png(path: Path) -> np.ndarray:
-    inp = oiio.ImageInput.open(str(path))
-    if inp is None:
-        sys.exit(f"{path}: cannot read ({oiio.geterror()}); run `make renders` first")
-    img = inp.read_image(oiio.UINT8)
-    inp.close()
-    return np.asarray(img)[:, :, 0]
+class Scene:
+    """One render set: log10 value, relative error, and the plane's extent."""
+
+    def __init__(self, render_dir: Path, name: str):
+        from fpi_cl.io.images import read_exr
+        side = render_dir / f"{name}.json"
+        if not side.exists():
+            sys.exit(f"{side}: missing; run `make renders` first")
+        self.name = name
+        self.sidecar = json.loads(side.read_text())
+        self.log10 = read_exr(render_dir / f"{name}.exr", "log10")[0].astype(np.float64)
+        self.error = read_exr(render_dir / f"{name}_error.exr")[0].astype(np.float64)
+        receiver = self.sidecar["config"]["receiver"]
+        w, h = receiver["width"], receiver["height"]
+        self.extent = (-w / 2, w / 2, -h / 2, h / 2)     # row 0 (the +up edge) on top
+
+    @property
+    def label(self) -> str:
+        s = self.sidecar
+        return f"{self.name}\nM = {s['config']['segments']}, {s['paths_per_pixel']} paths/pixel"
 
 
-def write_png(path: Path, img: np.ndarray) -> None:
-    out = oiio.ImageOutput.create(str(path))
-    out.open(str(path), oiio.ImageSpec(img.shape[1], img.shape[0], 1, oiio.UINT8))
-    out.write_image(np.ascontiguousarray(img[:, :, None]))
-    out.close()
+def _figure(columns: int, rows: int):
+    from matplotlib.figure import Figure
+    fig = Figure(figsize=(PANEL_INCHES * columns + 0.6, PANEL_INCHES * rows + 0.4),
+                 layout="constrained")
+    axes = fig.subplots(rows, columns, squeeze=False)
+    return fig, axes
 
 
-def read_log10(path: Path) -> np.ndarray:
-    from fpi_cl.io.images import read_exr
-    return read_exr(path, "log10")[0].astype(np.float64)
+def _axes_labels(ax, first_column: bool):
+    ax.set_xlabel("x on the plane (world units)", fontsize=7)
+    if first_column:
+        ax.set_ylabel("y, along up (world units)", fontsize=7)
+    ax.tick_params(labelsize=6)
 
 
-def ratio_tiles(render_dir: Path, empty: str, names: list[str]) -> list[np.ndarray]:
-    base = read_log10(render_dir / f"{empty}.exr")
-    ratios = [read_log10(render_dir / f"{n}.exr") - base for n in names]
-    if not all(np.all(np.isfinite(r)) for r in ratios):
-        sys.exit(f"{names}: a pixel with value 0 has no ratio")
-    lo = min(float(r.min()) for r in ratios)
-    hi = max(float(r.max()) for r in ratios)
-    span = hi - lo if hi > lo else 1.0
-    print(f"  log10 ratio range {lo:.2f} .. {hi:.2f}")
-    return [np.round((r - lo) / span * 255.0).astype(np.uint8) for r in ratios]
+def _colour_bar(fig, image, ax, label: str) -> None:
+    bar = fig.colorbar(image, ax=ax, shrink=0.85)
+    bar.set_label(label, fontsize=7)
+    bar.ax.tick_params(labelsize=6)
 
 
-def write_row(path: Path, images: list[np.ndarray]) -> None:
-    tiles = [np.kron(img, np.ones((SCALE, SCALE), np.uint8)) for img in images]
-    h = max(t.shape[0] for t in tiles)
-    row = [np.pad(t, ((0, h - t.shape[0]), (0, 0)), constant_values=GREY) for t in tiles]
-    gap = np.full((h, GAP), GREY, np.uint8)
-    parts = [p for t in row for p in (t, gap)][:-1]
-    write_png(path, np.concatenate(parts, axis=1))
+def _save(fig, path: Path) -> None:
+    from matplotlib.backends.backend_agg import FigureCanvasAgg
+    FigureCanvasAgg(fig)
+    fig.savefig(path, dpi=110)
     print(f"wrote {path}")
 
 
+def value_and_error_figure(path: Path, scenes: list[Scene]) -> None:
+    fig, axes = _figure(len(scenes), 2)
+    for i, sc in enumerate(scenes):
+        top, bottom = axes[0, i], axes[1, i]
+        lit = np.where(np.isfinite(sc.log10), sc.log10, np.nan)
+        im = top.imshow(lit, extent=sc.extent, cmap="inferno", interpolation="nearest")
+        _colour_bar(fig, im, top, "log10 value")
+        top.set_title(sc.label, fontsize=7)
+        _axes_labels(top, i == 0)
+        err = np.minimum(np.where(np.isfinite(sc.error), sc.error, ERROR_CAP), ERROR_CAP)
+        em = bottom.imshow(err, extent=sc.extent, cmap="viridis", vmin=0.0, vmax=ERROR_CAP,
+                           interpolation="nearest")
+        median = float(np.nanmedian(sc.error)) if np.isfinite(sc.error).any() else float("nan")
+        bottom.set_title(f"relative error (median {median:.2g})", fontsize=7)
+        _axes_labels(bottom, i == 0)
+    _colour_bar(fig, em, axes[1, :].tolist(), f"relative standard error (capped at {ERROR_CAP:g})")
+    _save(fig, path)
+
+
+def ratio_figure(path: Path, empty: Scene, scenes: list[Scene]) -> None:
+    ratios = [sc.log10 - empty.log10 for sc in scenes]
+    finite = [r[np.isfinite(r)] for r in ratios]
+    if not all(f.size for f in finite):
+        sys.exit(f"{[s.name for s in scenes]}: no pixel has a ratio")
+    bound = max(float(np.abs(f).max()) for f in finite) or 1.0
+    fig, axes = _figure(len(scenes), 1)
+    for i, (sc, r) in enumerate(zip(scenes, ratios)):
+        ax = axes[0, i]
+        im = ax.imshow(np.where(np.isfinite(r), r, np.nan), extent=sc.extent, cmap="RdBu_r",
+                       vmin=-bound, vmax=bound, interpolation="nearest")
+        ax.set_title(f"{sc.name} / {empty.name}", fontsize=7)
+        _axes_labels(ax, i == 0)
+    _colour_bar(fig, im, axes[0, :].tolist(), "log10(value / empty scene), one scale per row")
+    print(f"  log10 ratio range {min(float(f.min()) for f in finite):.2f} .. "
+          f"{max(float(f.max()) for f in finite):.2f}")
+    _save(fig, path)
+
+
 def main(render_dir: Path) -> None:
+    cache: dict[str, Scene] = {}
+
+    def scene(name: str) -> Scene:
+        if name not in cache:
+            cache[name] = Scene(render_dir, name)
+        return cache[name]
+
     for group, names in GROUPS.items():
-        write_row(HERE / f"{group}.png", [read_png(render_dir / f"{n}.png") for n in names])
+        value_and_error_figure(HERE / f"{group}.png", [scene(n) for n in names])
     for group, (empty, names) in RATIOS.items():
-        write_row(HERE / f"{group}.png", ratio_tiles(render_dir, empty, names))
+        ratio_figure(HERE / f"{group}.png", scene(empty), [scene(n) for n in names])
     # The bunny scene is made by hand (README: make-vdb, then bunny.yaml); when it is
-    # there, its image beside its ratio to the empty scene.
-    if (render_dir / "bunny.exr").exists():
-        write_row(HERE / "bunny.png", [read_png(render_dir / "bunny.png"),
-                                       *ratio_tiles(render_dir, "cloud_behind_none", ["bunny"])])
+    # there, its image and error beside its ratio to the empty scene.
+    if (render_dir / "bunny.json").exists():
+        value_and_error_figure(HERE / "bunny.png", [scene("bunny")])
+        ratio_figure(HERE / "bunny_ratio.png", scene("cloud_behind_none"), [scene("bunny")])
 
 
 if __name__ == "__main__":
