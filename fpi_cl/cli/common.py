@@ -2,7 +2,8 @@
 the count type, the progress callback, and the options several commands declare alike.
 
 Bad input of any kind (config, flags, files, devices) ends as one line on stderr,
-"error: <message>", exit code 2, no traceback and no output file. Ctrl-C keeps what has
+"error: <message>", exit code 2, no traceback and no output file; so do the operating
+system's refusals of named files (OSError) and running out of memory. Ctrl-C keeps what has
 finished and exits 130. Anything else is a bug and keeps its traceback.
 """
 from __future__ import annotations
@@ -53,6 +54,15 @@ class FpiGroup(click.Group):
         except click.ClickException as err:
             error_line(err.format_message())
             sys.exit(err.exit_code)
+        except OSError as err:
+            # A file the user named that the system refuses (permissions, a name too long,
+            # a directory where a file goes, a full disk): input, not a bug.
+            where = f"{err.filename}: " if err.filename else ""
+            error_line(f"{where}{err.strerror or err.__class__.__name__}"[:300])
+            sys.exit(EXIT_USAGE)
+        except MemoryError:
+            error_line("out of memory: the input asks for more than this machine has")
+            sys.exit(EXIT_USAGE)
         except click.Abort:
             # Ctrl-C outside the parts that handle it themselves.
             click.echo("interrupted", err=True)

@@ -54,6 +54,11 @@ def render_command(ctx, configs, device_spec, out_dir, paths_per_pixel, seed, ti
                             f"output of {other}")
     from fpi_cl.io.output import prepare_out_dir
     out = prepare_out_dir(out_dir)
+    for sc in scenes:      # a folder where one of a set's files goes: refused before rendering
+        for suffix in (".exr", ".png", "_error.exr", ".json"):
+            target = out / f"{sc.config.output.name}{suffix}"
+            if target.is_dir():
+                raise UserError(f"{sc.source}: output.name: {target} is a directory")
     dev = open_device(device_spec)
     for sc in scenes:      # every scene must fit this device before the first one renders
         try:
@@ -104,6 +109,8 @@ def make_vdb(mesh, out, voxel_size, density, grid_name, half_width):
     """Turn a closed triangle mesh into a fog-volume density grid (OpenVDB level set from
     polygons, then fog volume); holes in the mesh are capped first."""
     from fpi_cl.io import vdb as vdb
+    from fpi_cl.io.output import check_writable
+    out = check_writable(out, inputs=[mesh], key="OUT.vdb")      # before the work: not the mesh, a writable name
     points, triangles = vdb.read_mesh(mesh)
     points, triangles, holes = vdb.close_holes(points, triangles)
     size = voxel_size or vdb.default_voxel_size(points)
@@ -126,6 +133,8 @@ def make_cloud(out, resolution, seed, density, grid_name):
     """Write a procedural noise cloud (density in [0, 1] × --density, spanning [-1, 1]³;
     place it with a render config's transform)."""
     from fpi_cl.io import vdb as vdb
+    from fpi_cl.io.output import check_writable
+    out = check_writable(out, key="OUT.vdb")
     grid = vdb.cloud_grid(resolution, seed, density, grid_name)
     vdb.write_grid(out, grid)
     click.echo(f"wrote {out}: {vdb.grid_summary(grid)}")

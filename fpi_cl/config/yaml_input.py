@@ -155,6 +155,9 @@ def read_yaml(path):
     """The YAML document in the file at `path`, read strictly (see the module's notes)."""
     path = Path(path)
     try:
+        if path.exists() and not path.is_dir() and not path.is_file():
+            # a FIFO would block the read, /dev/zero never end it
+            raise UserError(f"{_quote(str(path))}: not a regular file; a config is a file")
         if path.stat().st_size > MAX_BYTES:
             raise UserError(f"{path}: larger than {MAX_BYTES // 1024} KiB; a config is a few lines")
         text = path.read_text()

@@ -111,6 +111,9 @@ class OutputSet:
     def commit(self) -> list[Path]:
         """Rename the set into place in the order it was written (a render's sidecar last,
         so a set is complete once NAME.json is there); a Ctrl-C meanwhile waits for the end."""
+        for _, path in self._pending:      # a rename onto a folder fails: before any rename
+            if path.is_dir():
+                raise UserError(f"{path}: is a directory; the set would be incomplete")
         umask = os.umask(0)
         os.umask(umask)
         done = []

@@ -278,22 +278,22 @@ def check_name(path: Path, key: str = "--out") -> None:
         raise UserError(f"{key}: a name in the path is longer than {MAX_NAME_BYTES} bytes")
 
 
-def check_writable(path, inputs=()) -> Path:
+def check_writable(path, inputs=(), key: str = "--out") -> Path:
     """Fail before a long run, not after it, if `path` cannot be written or is one of the
     run's `inputs` (a config written over by its own results). A link is written through."""
     path = Path(path)
-    check_name(path)
+    check_name(path, key)
     for source in inputs:
         if Path(source).exists() and path.exists() and os.path.samefile(source, path):
-            raise UserError(f"--out: {path} is the input file {source}; choose another name")
+            raise UserError(f"{key}: {path} is the input file {source}; choose another name")
     path = _through_link(path)
     parent = path.parent if str(path.parent) else Path(".")
     if path.is_dir():
-        raise UserError(f"--out: {path} is a directory")
+        raise UserError(f"{key}: {path} is a directory")
     if not parent.is_dir():
-        raise UserError(f"--out: {path}: directory {parent} does not exist")
+        raise UserError(f"{key}: {path}: directory {parent} does not exist")
     if not os.access(parent, os.W_OK):
-        raise UserError(f"--out: {path}: directory {parent} is not writable")
+        raise UserError(f"{key}: {path}: directory {parent} is not writable")
     return path
 
 

@@ -57,6 +57,14 @@ _PLY_TYPES = {"char": "b", "int8": "b", "uchar": "B", "uint8": "B", "short": "h"
 
 def read_ply(path: Path):
     """ASCII and binary PLY: vertex x, y, z and face vertex lists; other elements skipped."""
+    try:
+        return _read_ply(path)
+    except (ValueError, TypeError, IndexError, struct.error, OverflowError) as err:
+        # A header that names impossible types or ends early: the file, not the reader.
+        raise UserError(f"{path}: cannot read the PLY file ({' '.join(str(err).split())[:60]})") from None
+
+
+def _read_ply(path: Path):
     data = Path(path).read_bytes()
     end = data.find(b"end_header")
     if not data.startswith(b"ply") or end < 0:
@@ -244,7 +252,10 @@ def mesh_to_fog(points: np.ndarray, triangles: np.ndarray, voxel_size: float,
     check_density(density)
     extent = np.ptp(np.asarray(points, np.float64), axis=0) / float(voxel_size) + 2.0 * half_width + 2.0
     check_grid_size(np.ceil(extent), "--voxel-size")
-    transform = vdb.createLinearTransform(voxelSize=float(voxel_size))
+    try:
+        transform = vdb.createLinearTransform(voxelSize=float(voxel_size))
+    except ArithmeticError:     # OpenVDB takes a tiny scale for zero
+        raise UserError(f"--voxel-size: {voxel_size:g} is too small for OpenVDB; scale the mesh up") from None
     sdf = vdb.FloatGrid.createLevelSetFromPolygons(
         np.ascontiguousarray(points, np.float32), triangles=np.ascontiguousarray(triangles, np.int32),
         transform=transform, halfWidth=float(half_width))

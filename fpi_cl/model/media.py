@@ -83,13 +83,17 @@ def read_vdb_grid(path: Path, grid_name: str, where: str):
     try:
         metas = vdb.readAllGridMetadata(str(path))
     except Exception as err:  # pyopenvdb raises its own types (IoError, ...)
-        said = " ".join(str(err).split())[:80]     # its messages pad with runs of spaces
+        said = " ".join(str(err).split())[:80] or "OpenVDB gives no reason"   # its messages pad with spaces
         raise UserError(f"{where}.file: {path} is not a readable OpenVDB file ({said})") from None
     names = [m.name for m in metas]
     if grid_name not in names:
         has = ", ".join(repr(n) for n in names) or "no grids"
         raise UserError(f"{where}.grid: no grid {grid_name!r} in {path} (it has {has})")
-    grid = vdb.read(str(path), grid_name)
+    try:
+        grid = vdb.read(str(path), grid_name)
+    except Exception as err:   # corrupt data: OpenVDB's own types (RuntimeError, IoError, ...)
+        raise UserError(f"{where}.file: {path}: grid {grid_name!r} cannot be read "
+                        f"({' '.join(str(err).split())[:80]})") from None
     if not isinstance(grid, vdb.FloatGrid):
         raise UserError(f"{where}.grid: {grid_name!r} in {path} is a {grid.valueTypeName} grid; "
                         "a float (density) grid is needed")
@@ -104,7 +108,11 @@ def read_vdb_grid(path: Path, grid_name: str, where: str):
         raise UserError(f"{where}.grid: {grid_name!r} spans {tuple(shape)} voxels, more than "
                         f"{MAX_GRID_VOXELS:,} (use a coarser grid)")
     values = np.zeros(tuple(int(n) for n in shape), np.float32)
-    grid.copyToArray(values, ijk=tuple(int(c) for c in lo))
+    try:
+        grid.copyToArray(values, ijk=tuple(int(c) for c in lo))
+    except Exception as err:   # blocks read lazily, so corrupt data can surface only here
+        raise UserError(f"{where}.file: {path}: grid {grid_name!r} cannot be read "
+                        f"({' '.join(str(err).split())[:80]})") from None
     if not np.all(np.isfinite(values)):
         raise UserError(f"{where}.grid: {grid_name!r} holds NaN or infinite values")
     if values.min() < 0.0:

@@ -6,6 +6,7 @@ from __future__ import annotations
 import datetime
 from pathlib import Path
 
+from fpi_cl.errors import UserError
 from fpi_cl.io.output import prepare_out_dir, write_atomic, write_atomic_bytes
 from fpi_cl.studies.validation.report import file_stem, report_markdown, studies_json, table_csv
 
@@ -19,7 +20,15 @@ def prepare_dir(path) -> Path:
     cannot be written."""
     path = prepare_out_dir(path)
     prepare_out_dir(path / CSV_DIR)
+    check_set_targets(path)
     return path
+
+
+def check_set_targets(out: Path) -> None:
+    """The report's last files: a folder in their place would cut the set short."""
+    for fixed in (RECORD, REPORT):
+        if (out / fixed).is_dir():
+            raise UserError(f"{out / fixed}: is a directory; nothing was written")
 
 
 def write_outputs(studies, out_dir, command: str, version: str, echo=None) -> list:
@@ -27,6 +36,7 @@ def write_outputs(studies, out_dir, command: str, version: str, echo=None) -> li
     from fpi_cl.studies.validation import plots as plots
     out = Path(out_dir)
     written, figures, csvs = [], {}, {}
+    check_set_targets(out)
 
     def save_png(name, data, key):
         if data is None:

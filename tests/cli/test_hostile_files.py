@@ -1,0 +1,96 @@
+"""Files as an adversarial user hands them over (found by a sweep of ~1000 hostile inputs):
+each is one line on stderr and exit code 2, with nothing written."""
+from __future__ import annotations
+
+import os
+from pathlib import Path
+
+import pytest
+
+from fpi_cl.errors import UserError
+from fpi_cl.model.media import read_vdb_grid
+from tests.helpers import invoke
+from tests.render.test_render_cli import write_scene
+
+CLOUD = Path(__file__).resolve().parents[2] / "configs" / "render" / "cloud.vdb"
+TETRA = "v 0 0 0\nv 1 0 0\nv 0 1 0\nv 0 0 1\nf 1 2 3\nf 1 2 4\nf 1 3 4\nf 2 3 4\n"
+
+
+def one_line(result, *words):
+    assert result.exit_code == 2, (result.exit_code, result.output)
+    lines = result.stderr.strip().splitlines()
+    assert len(lines) == 1 and lines[0].startswith("error: "), result.stderr
+    for w in words:
+        assert w in lines[0], lines[0]
+
+
+def test_a_fifo_or_a_device_as_config_is_refused_without_reading_it(tmp_path):
+    fifo = tmp_path / "f.yaml"
+    os.mkfifo(fifo)                      # reading it would wait for a writer forever
+    one_line(invoke("solve", fifo), "not a regular file")
+    one_line(invoke("solve", "/dev/zero"), "not a regular file")
+
+
+def test_make_vdb_refuses_to_write_over_its_mesh(tmp_path):
+    mesh = tmp_path / "m.obj"
+    mesh.write_text(TETRA)
+    one_line(invoke("make-vdb", mesh, mesh), "OUT.vdb", "is the input file")
+    assert mesh.read_text() == TETRA
+    one_line(invoke("make-vdb", mesh, tmp_path / "a\nb.vdb"), "control characters")
+
+
+def test_a_mesh_too_small_for_openvdb_is_one_line(tmp_path):
+    mesh = tmp_path / "tiny.obj"
+    mesh.write_text("v 0 0 0\nv 1e-30 0 0\nv 0 1e-30 0\nv 0 0 1e-30\n" + TETRA[TETRA.index("f"):])
+    one_line(invoke("make-vdb", mesh, tmp_path / "g.vdb"), "--voxel-size", "too small")
+    assert not (tmp_path / "g.vdb").exists()
+
+
+@pytest.mark.parametrize("header, body", [
+    ("element vertex 3\nproperty float x\nproperty float y\nproperty float z\n"
+     "element face 1\nproperty list float int vertex_indices\nend_header\n", "0 0 0\n1 0 0\n0 1 0\n3 0 1 2\n"),
+    ("element vertex 3\nend_header", ""),
+])
+def test_ply_headers_that_were_tracebacks(tmp_path, header, body):
+    mesh = tmp_path / "m.ply"
+    mesh.write_text("ply\nformat ascii 1.0\n" + header + body)
+    one_line(invoke("make-vdb", mesh, tmp_path / "g.vdb"), "m.ply", "cannot read the PLY file")
+
+
+@pytest.mark.parametrize("offset", [20000, 60000])
+def test_corrupt_grid_data_is_one_line(tmp_path, offset):
+    """Data blocks that do not decompress: OpenVDB raised RuntimeError (a traceback)."""
+    data = bytearray(CLOUD.read_bytes())
+    data[offset:offset + 64] = b"\xff" * 64
+    bad = tmp_path / "bad.vdb"
+    bad.write_bytes(bytes(data))
+    with pytest.raises(UserError, match="grid 'density' cannot be read"):
+        read_vdb_grid(bad, "density", "objects.0")
+
+
+def test_an_os_refusal_is_one_line(tmp_path, monkeypatch):
+    """What the system refuses on a named file (here a permission, which root would not
+    see) is the user's input, not a bug."""
+    import fpi_cl.io.vdb as vdb
+
+    def refuse(path):
+        raise PermissionError(13, "Permission denied", str(path))
+    monkeypatch.setattr(vdb, "read_mesh", refuse)
+    one_line(invoke("make-vdb", tmp_path / "m.obj", tmp_path / "g.vdb"), "m.obj: Permission denied")
+
+
+def test_a_folder_where_a_render_file_goes_is_refused_before_rendering(tmp_path):
+    scene = write_scene(tmp_path)
+    out = tmp_path / "out"
+    (out / "scene.png").mkdir(parents=True)
+    one_line(invoke("render", scene, "--out", out), "scene.png is a directory")
+    assert sorted(p.name for p in out.iterdir()) == ["scene.png"]
+
+
+def test_a_folder_where_the_validation_report_goes_is_refused_before_running(tmp_path):
+    from tests.studies.test_validate import write
+    cfg = write(tmp_path)
+    out = tmp_path / "vo"
+    (out / "validation.md").mkdir(parents=True)
+    one_line(invoke("validate", cfg, "--out", out), "validation.md: is a directory")
+    assert not (out / "csv").exists() or not any((out / "csv").iterdir())
