@@ -10,7 +10,11 @@ _interrupts = []
 
 
 def _note_interrupt(signum, frame):
+    # Later Ctrl-Cs of a burst are ignored: the first one's clean exit (keeping what
+    # finished, one line, 130) must not be cut short; at interpreter exit Python's default
+    # handler would otherwise let the second one kill the process.
     _interrupts.append(signum)
+    signal.signal(signal.SIGINT, signal.SIG_IGN)
     signal.default_int_handler(signum, frame)
 
 

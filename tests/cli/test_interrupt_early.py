@@ -59,10 +59,28 @@ def test_a_destructor_failing_after_a_ctrl_c_stays_quiet(monkeypatch):
     """A Ctrl-C inside a constructor leaves a half-built object whose __del__ fails; after an
     interrupt that report is dropped, before one it goes to Python's usual hook."""
     import fpi_cl.cli as entry
-    reported = []
+    reported, handlers = [], []
     monkeypatch.setattr(entry, "_interrupts", [])
+    monkeypatch.setattr(entry.signal, "signal", lambda signum, handler: handlers.append(handler))
     entry._quiet_after_interrupt("first", _default=reported.append)
     with pytest.raises(KeyboardInterrupt):
         entry._note_interrupt(signal.SIGINT, None)
     entry._quiet_after_interrupt("second", _default=reported.append)
     assert reported == ["first"]
+    assert handlers == [signal.SIG_IGN]      # the rest of a burst cannot cut the exit short
+
+
+@pytest.mark.opencl
+def test_a_burst_of_ctrl_c_early_still_exits_130(tmp_path):
+    """Three SIGINTs 50 ms apart while the commands load: the first is the interrupt, the
+    others used to kill the process during its clean exit (exit status -2)."""
+    path = write_config(tmp_path)
+    p = subprocess.Popen(_script() + ["solve", str(path), "--paths", "1e11"],
+                         stdout=subprocess.PIPE, stderr=subprocess.PIPE, text=True)
+    time.sleep(0.6)
+    for _ in range(3):
+        p.send_signal(signal.SIGINT)
+        time.sleep(0.05)
+    stdout, stderr = p.communicate(timeout=60)
+    assert p.returncode == 130, (p.returncode, stderr)
+    assert "Traceback" not in stderr and len(stderr.splitlines()) <= 2, stderr

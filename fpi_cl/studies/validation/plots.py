@@ -76,7 +76,7 @@ def methods_figure(study: Study, weight: str) -> bytes:
         ax = fig.add_subplot(rows, cols, i + 1)
         biased = " (biased)" if t.method in ("angles-uniform", "generation-dissertation") else ""
         _panel(ax, study, t, f"{t.method}{biased}")
-        if i == 0:
+        if i == 0 and ax.get_legend_handles_labels()[0]:    # an interrupted study may have no line
             ax.legend(fontsize=7, title="receiver angle", title_fontsize=7)
     fig.suptitle(f"{WEIGHT_TEXT[weight]}, M = {study.config.segments}", fontsize=11)
     fig.tight_layout()
