@@ -8,7 +8,7 @@ APT_PACKAGES := pocl-opencl-icd ocl-icd-libopencl1 python3-openvdb python3-openi
                 python3-numpy python3-venv python3-scipy
 STAMP := $(VENV)/bin/fpi-cl
 
-.PHONY: setup test wheel-check demo renders bench clean-venv
+.PHONY: setup test test-all wheel-check demo renders bench clean-venv
 
 setup: $(STAMP)
 
@@ -28,6 +28,10 @@ $(STAMP): setup.cfg pyproject.toml constraints.txt
 	@touch $(STAMP)
 
 test: setup
+	$(PY) -m pytest -q -m "not study"
+
+# Everything, the verification studies included (a minute more).
+test-all: setup
 	$(PY) -m pytest -q
 
 # The package as a user installs it: a wheel (not editable) in a fresh venv with system

@@ -192,6 +192,7 @@ def test_g6_converges_under_refinement_within_its_stated_error():
 
 
 @pytest.mark.slow
+@pytest.mark.study
 def test_g6_off_axis_converges_and_is_reversal_symmetric():
     config, bcs = cells(6, [16], [90])
     bc = bcs[0]

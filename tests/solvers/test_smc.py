@@ -238,6 +238,7 @@ def test_default_solver_rule():
 
 
 @pytest.mark.slow
+@pytest.mark.study
 @pytest.mark.opencl
 def test_m18_agrees_with_the_annealing_reference(device):
     """M = 18, FPI-RT, where generation is already decades low: smc against annealed
