@@ -74,12 +74,68 @@ def _linear_index_to_world(transform, where: str):
     return a, o
 
 
+VDB_CHILD_MEMORY = 8 << 30     # address space of the process that parses a .vdb file
+
+
 def read_vdb_grid(path: Path, grid_name: str, where: str):
-    """(dense values over the active bounding box, its index minimum, A, o)."""
-    import pyopenvdb as vdb
+    """(dense values over the active bounding box, its index minimum, A, o).
+
+    OpenVDB parses the file in a child process: on corrupt data blocks it can crash
+    (SIGSEGV) or allocate without bound, which in this process would end the run with no
+    message. The child's address space is capped; a crash or a cap hit is one line here."""
+    import json
+    import subprocess
+    import sys
+    import tempfile
+    path = Path(path)
     if not path.is_file():
         raise UserError(f"{where}.file: no such file {path}")
     check_vdb_layout(path, where)
+    with tempfile.TemporaryDirectory(prefix="fpi-cl-vdb-") as tmp:
+        code = ("import sys; from fpi_cl.model.media import _vdb_child; "
+                "_vdb_child(sys.argv[1], sys.argv[2], sys.argv[3], sys.argv[4])")
+        child = subprocess.run([sys.executable, "-c", code, str(path), grid_name, where, tmp],
+                               capture_output=True, text=True, preexec_fn=_cap_child_memory)
+        if child.returncode != 0:
+            if child.returncode < 0:
+                why = f"OpenVDB crashed on it (signal {-child.returncode}): its data are corrupt"
+            else:
+                last = (child.stderr.strip().splitlines() or ["no message"])[-1]
+                why = f"OpenVDB failed on it ({' '.join(last.split())[:80]})"
+            raise UserError(f"{where}.file: {path} is not a readable OpenVDB file: {why}")
+        answer = json.loads(Path(tmp, "answer.json").read_text())
+        if "error" in answer:
+            raise UserError(answer["error"])
+        values = np.load(Path(tmp, "values.npy"))
+    return (values, np.array(answer["lo"], np.int64), np.array(answer["a"], float),
+            np.array(answer["o"], float))
+
+
+def _cap_child_memory():
+    import resource
+    resource.setrlimit(resource.RLIMIT_AS, (VDB_CHILD_MEMORY, VDB_CHILD_MEMORY))
+
+
+def _vdb_child(path: str, grid_name: str, where: str, out: str) -> None:
+    """The child's side of read_vdb_grid: the grid, or the one-line error, into `out`."""
+    import json
+    try:
+        values, lo, a, o = _read_vdb_grid_here(Path(path), grid_name, where)
+    except UserError as err:
+        Path(out, "answer.json").write_text(json.dumps({"error": str(err)}))
+        return
+    except MemoryError:
+        Path(out, "answer.json").write_text(json.dumps(
+            {"error": f"{where}.file: {path}: reading it needs more than "
+                      f"{VDB_CHILD_MEMORY >> 30} GiB (is it corrupt?)"}))
+        return
+    np.save(Path(out, "values.npy"), values)
+    Path(out, "answer.json").write_text(json.dumps(
+        {"lo": [int(c) for c in lo], "a": a.tolist(), "o": o.tolist()}))
+
+
+def _read_vdb_grid_here(path: Path, grid_name: str, where: str):
+    import pyopenvdb as vdb
     try:
         metas = vdb.readAllGridMetadata(str(path))
     except Exception as err:  # pyopenvdb raises its own types (IoError, ...)
@@ -93,7 +149,7 @@ def read_vdb_grid(path: Path, grid_name: str, where: str):
         grid = vdb.read(str(path), grid_name)
     except Exception as err:   # corrupt data: OpenVDB's own types (RuntimeError, IoError, ...)
         raise UserError(f"{where}.file: {path}: grid {grid_name!r} cannot be read "
-                        f"({' '.join(str(err).split())[:80]})") from None
+                        f"({' '.join(str(err).split())[:80] or 'OpenVDB gives no reason'})") from None
     if not isinstance(grid, vdb.FloatGrid):
         raise UserError(f"{where}.grid: {grid_name!r} in {path} is a {grid.valueTypeName} grid; "
                         "a float (density) grid is needed")
@@ -112,7 +168,7 @@ def read_vdb_grid(path: Path, grid_name: str, where: str):
         grid.copyToArray(values, ijk=tuple(int(c) for c in lo))
     except Exception as err:   # blocks read lazily, so corrupt data can surface only here
         raise UserError(f"{where}.file: {path}: grid {grid_name!r} cannot be read "
-                        f"({' '.join(str(err).split())[:80]})") from None
+                        f"({' '.join(str(err).split())[:80] or 'OpenVDB gives no reason'})") from None
     if not np.all(np.isfinite(values)):
         raise UserError(f"{where}.grid: {grid_name!r} holds NaN or infinite values")
     if values.min() < 0.0:

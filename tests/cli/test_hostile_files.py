@@ -94,3 +94,27 @@ def test_a_folder_where_the_validation_report_goes_is_refused_before_running(tmp
     (out / "validation.md").mkdir(parents=True)
     one_line(invoke("validate", cfg, "--out", out), "validation.md: is a directory")
     assert not (out / "csv").exists() or not any((out / "csv").iterdir())
+
+
+def test_grid_data_that_crash_openvdb_are_one_line(tmp_path):
+    """300 random bytes in the data blocks: OpenVDB crashed the process (SIGSEGV, no
+    message) for half of such files; it parses in a child process now, so each file either
+    reads or is one line naming it."""
+    import numpy as np
+    source = CLOUD.read_bytes()
+    outcomes = []
+    for seed in range(1, 7):
+        rng = np.random.default_rng(seed)
+        data = bytearray(source)
+        at = int(rng.integers(400, len(data) - 300))
+        data[at:at + 300] = rng.integers(0, 256, 300, dtype=np.uint8).tobytes()
+        bad = tmp_path / f"g{seed}.vdb"
+        bad.write_bytes(bytes(data))
+        try:
+            values, *_ = read_vdb_grid(bad, "density", "objects.0")
+            outcomes.append("read")
+        except UserError as err:
+            message = str(err)
+            assert message.startswith("objects.0.file: ") and str(bad) in message and "\n" not in message
+            outcomes.append("crashed" if "crashed" in message else "refused")
+    assert "crashed" in outcomes, outcomes     # the case this guards against did occur
