@@ -46,6 +46,7 @@ from dataclasses import dataclass, field
 import numpy as np
 from scipy.special import gammaln, i0e, logsumexp
 
+from fpi_cl.model.frame import dot, frame_basis as frame   # Duff et al. (2017) basis
 from fpi_cl.model.weights import phase_norm
 
 LOG2PI = math.log(2.0 * math.pi)
@@ -54,31 +55,8 @@ LOG2PI = math.log(2.0 * math.pi)
 # ----------------------------------------------------------------------------------------
 # vector helpers
 
-def dot(a, b):
-    return np.einsum("...i,...i->...", a, b)
-
-
 def norm(a):
     return np.sqrt(dot(a, a))
-
-
-def frame(n):
-    """Duff et al. (2017) orthonormal basis about unit rows n."""
-    sign = np.copysign(1.0, n[..., 2])
-    a = -1.0 / (sign + n[..., 2])
-    b = n[..., 0] * n[..., 1] * a
-    e1 = np.stack([1.0 + sign * n[..., 0] ** 2 * a, sign * b, -sign * n[..., 0]], axis=-1)
-    e2 = np.stack([b, sign + n[..., 1] ** 2 * a, -n[..., 1]], axis=-1)
-    return e1, e2
-
-
-def log_sinhc(r):
-    """log(sinh r / r), stable for all r >= 0."""
-    r = np.asarray(r, float)
-    small = r < 1e-3
-    rs = np.where(small, 1.0, r)
-    big = rs - np.log(2.0 * rs) + np.log1p(-np.exp(-2.0 * rs))
-    return np.where(small, r * r / 6.0, big)
 
 
 def vmf_log_norm(r):
@@ -420,11 +398,6 @@ def summarise(logc):
     mean = s1 / n
     var = (s2 / n - mean * mean) / (n - 1)
     return math.exp(mx) * mean, math.sqrt(max(var, 0.0)) / mean, s1 * s1 / s2
-
-
-def log_mean(logc):
-    fin = np.isfinite(logc)
-    return logsumexp(logc[fin]) - math.log(logc.size)
 
 
 def run_pixel(px, n, seed=1, opt=Options(), chunk=20000):
