@@ -15,6 +15,7 @@ from pathlib import Path
 
 import numpy as np
 
+from fpi_cl.config.solve import MAX_COORDINATE
 from fpi_cl.errors import UserError
 
 DEFAULT_VOXELS_ACROSS = 64     # default voxel size: the mesh's longest side / this
@@ -157,6 +158,10 @@ def read_mesh(path) -> tuple[np.ndarray, np.ndarray]:
         raise UserError(f"{path}: a face refers to a vertex that does not exist")
     if not np.all(np.isfinite(points)):
         raise UserError(f"{path}: vertex coordinates are not all finite")
+    if np.abs(points).max() > MAX_COORDINATE:
+        # OpenVDB takes float32 points (1e39 overflows and the level set never ends), and
+        # extents of 1e300 overflow in numpy
+        raise UserError(f"{path}: vertex coordinates must be at most {MAX_COORDINATE:g} in magnitude")
     return points, tris
 
 

@@ -118,3 +118,12 @@ def test_grid_data_that_crash_openvdb_are_one_line(tmp_path):
             assert message.startswith("objects.0.file: ") and str(bad) in message and "\n" not in message
             outcomes.append("crashed" if "crashed" in message else "refused")
     assert "crashed" in outcomes, outcomes     # the case this guards against did occur
+
+
+@pytest.mark.parametrize("far", ["1e39", "1e300"])
+def test_mesh_coordinates_past_float32_are_one_line(tmp_path, far):
+    """A vertex at 1e39 (past float32) made the level set run without end; one at 1e300,
+    even unused, overflowed numpy (a warning above the error)."""
+    mesh = tmp_path / "m.obj"
+    mesh.write_text(TETRA + f"v {far} 0 0\n")
+    one_line(invoke("make-vdb", mesh, tmp_path / "g.vdb"), "at most 1e+30")
