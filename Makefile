@@ -30,7 +30,7 @@ $(STAMP): setup.cfg pyproject.toml constraints.txt
 test: setup
 	$(PY) -m pytest -q -m "not study"
 
-# Everything, the verification studies included (a minute more).
+# Everything, the verification studies included (about two minutes more).
 test-all: setup
 	$(PY) -m pytest -q
 

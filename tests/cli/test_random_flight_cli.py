@@ -11,6 +11,7 @@ from tests.helpers import invoke
 pytestmark = pytest.mark.opencl
 
 
+@pytest.mark.study      # the identity itself: tests/solvers/test_random_flight.py, on the same cases
 def test_random_flight_study_agrees_with_the_exact_normaliser():
     result = invoke("random-flight")
     assert result.exit_code == 0, result.output

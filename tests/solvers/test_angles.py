@@ -121,7 +121,7 @@ def z_truth(r, truth_log) -> float:
 
 @pytest.mark.slow
 @pytest.mark.opencl
-@pytest.mark.parametrize("segments", [5, 6])
+@pytest.mark.parametrize("segments", [5, pytest.param(6, marks=pytest.mark.study)])
 def test_measure_agrees_with_generation_and_quadrature(device, segments):
     cfg, bcs, angles, generation = run_pair(device, segments, "measure")
     compared = 0
