@@ -4,6 +4,7 @@ from __future__ import annotations
 
 import click
 
+from fpi_cl.errors import UserError
 from fpi_cl.cli.common import (EXIT_INTERRUPTED, Count, device_option, out_dir_option,
                                require_matplotlib, seed_option, segment_list)
 
@@ -36,6 +37,8 @@ def perturb_diagnostics(ctx, config, out_dir, device_spec, seed, quick):
     check_diagnostics_config(cfg, str(config))
     from fpi_cl.io.output import prepare_out_dir
     out = prepare_out_dir(out_dir)
+    if (out / "summary.json").is_dir():    # its last file: refused before the run, not after
+        raise UserError(f"{out / 'summary.json'}: is a directory")
     for note in c3_overrides(cfg):
         click.echo(f"note: C.3 environment: {note}", err=True)
     dev = open_device(device_spec)
@@ -64,7 +67,7 @@ def perturb_diagnostics(ctx, config, out_dir, device_spec, seed, quick):
               help="Largest chain path count; checkpoints at 1, 3, 10, 30, ... x 1e6 up to it.")
 @click.option("--generation-max-paths", type=Count(1000),
               help="Largest generation path count, decades from 1e6 (default --max-paths).")
-@click.option("--chains", type=Count(1), default=256, show_default=True)
+@click.option("--chains", type=Count(1, 1 << 20), default=256, show_default=True)
 @click.option("--annealing/--no-annealing", default=True, show_default=True,
               help="Add the annealed-importance-sampling reference (minutes at M = 66).")
 @seed_option("config")

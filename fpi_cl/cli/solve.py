@@ -6,7 +6,7 @@ import click
 from fpi_cl.config.solve import MAX_PATHS
 from fpi_cl.cli.common import (EXIT_INTERRUPTED, Count, LazyProgress, device_option, interrupts_deferred,
                                out_file_option, seed_option)
-from fpi_cl.errors import Interrupted
+from fpi_cl.errors import Interrupted, UserError
 
 
 def _emit(text: str, out, what: str = "") -> None:
@@ -40,6 +40,8 @@ def solve(ctx, config, device_spec, paths, seed, out, fmt):
     updates = {k: v for k, v in (("paths", paths), ("seed", seed)) if v is not None}
     if updates:
         cfg = parse_solve_config({**cfg.model_dump(exclude_none=True), **updates}, str(config))
+    if out is not None and (not str(out) or str(out).endswith("/")):
+        raise UserError(f"--out: {str(out)!r} names no file (it is empty or ends in '/'); give a file name")
     if out:
         check_writable(out, inputs=[config])
     swept = bool(cfg.sweep and cfg.sweep.receiver_angle_deg)

@@ -82,7 +82,7 @@ class Arclength(Strict):
 
 
 class Transform(Strict):
-    scale: float = Field(1.0, gt=0.0, le=MAX_COORDINATE, allow_inf_nan=False, strict=True)
+    scale: float = Field(1.0, ge=1.0 / MAX_COORDINATE, le=MAX_COORDINATE, allow_inf_nan=False, strict=True)
     translate: Vec3 = (0.0, 0.0, 0.0)
 
     _t = field_validator("translate", mode="before")(lambda cls, v: _vec(v))
@@ -92,8 +92,8 @@ class SphereObject(Strict):
     type: Literal["sphere"]
     center: Vec3
     radius: float = Field(gt=0.0, le=MAX_COORDINATE, allow_inf_nan=False, strict=True)
-    sigma_a: float = Field(0.0, ge=0.0, allow_inf_nan=False, strict=True)
-    sigma_b: float = Field(0.0, ge=0.0, allow_inf_nan=False, strict=True)
+    sigma_a: float = Field(0.0, ge=0.0, le=MAX_COORDINATE, allow_inf_nan=False, strict=True)
+    sigma_b: float = Field(0.0, ge=0.0, le=MAX_COORDINATE, allow_inf_nan=False, strict=True)
 
     _c = field_validator("center", mode="before")(lambda cls, v: _vec(v))
 
@@ -103,8 +103,8 @@ class VdbObject(Strict):
     file: str = Field(min_length=1)
     grid: str = "density"
     transform: Transform = Transform()
-    sigma_a: float = Field(0.0, ge=0.0, allow_inf_nan=False, strict=True)
-    sigma_b: float = Field(0.0, ge=0.0, allow_inf_nan=False, strict=True)
+    sigma_a: float = Field(0.0, ge=0.0, le=MAX_COORDINATE, allow_inf_nan=False, strict=True)
+    sigma_b: float = Field(0.0, ge=0.0, le=MAX_COORDINATE, allow_inf_nan=False, strict=True)
 
 
 SceneObject = Annotated[Union[SphereObject, VdbObject], Field(discriminator="type")]

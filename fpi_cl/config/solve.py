@@ -60,8 +60,8 @@ def _unit(v):
 
 
 class Medium(Strict):
-    sigma_a: float = Field(0.004, ge=0.0, allow_inf_nan=False, strict=True)
-    sigma_b: float = Field(0.1, ge=0.0, allow_inf_nan=False, strict=True)
+    sigma_a: float = Field(0.004, ge=0.0, le=MAX_COORDINATE, allow_inf_nan=False, strict=True)
+    sigma_b: float = Field(0.1, ge=0.0, le=MAX_COORDINATE, allow_inf_nan=False, strict=True)
     mu: float = Field(1.0, gt=0.0, allow_inf_nan=False, strict=True)
     # Float directions resolve turns of ~1e-7 rad: a narrower unscattered joint cannot be
     # represented (1/(2ε²) must also stay inside float range); beyond 100 the narrow term is

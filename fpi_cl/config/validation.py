@@ -48,6 +48,8 @@ def _counts(v):
     for n in out:
         if not isinstance(n, int) or n < 1:
             raise ValueError(f"must hold integers >= 1 (got {n!r})")
+        if n > MAX_PATHS:      # checked here, not when the study reaches that count
+            raise ValueError(f"must hold counts <= {MAX_PATHS} (got {n:.3g})")
     return sorted(set(out))
 
 
@@ -71,7 +73,7 @@ class Convergence(Strict):
 
 
 class ValidationConfig(Strict):
-    name: Optional[str] = Field(None, pattern=r"^[A-Za-z0-9_.-]+$")   # file prefix; default: the file's stem
+    name: Optional[str] = Field(None, pattern=r"^[A-Za-z0-9_.-]+$", max_length=100)   # file prefix; default: the file's stem
     title: Optional[str] = None
     segments: int = Field(ge=4, le=MAX_SEGMENTS)
     paths: int = Field(1_000_000, ge=1, le=MAX_PATHS)

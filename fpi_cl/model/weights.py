@@ -224,6 +224,13 @@ def check_weight_range(config: SolveConfig, bcs) -> None:
     λ = σ_b Δs N_p beyond LAMBDA_CEILING (the renders' bound; large λ, μ or S/M)."""
     from fpi_cl.errors import UserError
     from fpi_cl.model.media_weights import LAMBDA_CEILING
+    if config.weight == "fpi-sw" and bcs:
+        # α = 1/(σ_b μ Δs) goes to the kernels as a float: past 1e30 it overflows there
+        m = config.medium
+        product = m.sigma_b * m.mu * min(bc.ds for bc in bcs)
+        if 0.0 < product < 1e-30:
+            raise UserError(f"medium: FPI-SW's α = 1/(σ_b μ Δs) = {1.0 / product:.3g} exceeds 1e30 "
+                            f"(σ_b {m.sigma_b:g}, μ {m.mu:g}); use a larger σ_b")
     if config.weight != "fpi-rt" or not bcs:
         return
     m = config.medium

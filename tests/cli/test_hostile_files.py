@@ -127,3 +127,43 @@ def test_mesh_coordinates_past_float32_are_one_line(tmp_path, far):
     mesh = tmp_path / "m.obj"
     mesh.write_text(TETRA + f"v {far} 0 0\n")
     one_line(invoke("make-vdb", mesh, tmp_path / "g.vdb"), "at most 1e+30")
+
+
+@pytest.mark.parametrize("out", ["", "newdir/"])
+def test_solve_out_must_name_a_file(tmp_path, out):
+    """'' sent the results to stdout and 'newdir/' wrote a file named newdir, silently."""
+    cfg = tmp_path / "c.yaml"
+    cfg.write_text("solver: generation\nsegments: 6\npaths: 100\narclength: 12\n")
+    one_line(invoke("solve", cfg, "--out", out), "--out", "names no file")
+    assert sorted(p.name for p in tmp_path.iterdir()) == ["c.yaml"]
+
+
+def test_validation_sizes_are_checked_before_the_study(tmp_path):
+    """convergence.paths 1e30 and a 300-character name were refused only after the study
+    had run (and the name after everything was computed)."""
+    from tests.studies.test_validate import SMALL
+    from fpi_cl.config.validation import parse_validation_config
+    with pytest.raises(UserError, match=r"convergence.paths: must hold counts <= 9007199254740992"):
+        parse_validation_config({**SMALL, "convergence": {"paths": [1e30]}})
+    with pytest.raises(UserError, match="name"):
+        parse_validation_config({**SMALL, "name": "n" * 300})
+
+
+def test_tiny_fpi_sw_scattering_and_huge_coefficients_are_refused(tmp_path):
+    """σ_b 1e-300 with FPI-SW overflowed α in float (a numpy warning, then value 0 where
+    double gives 1e-2.9e299); coefficients past 1e30 and scales below 1e-30 likewise."""
+    cfg = tmp_path / "c.yaml"
+    cfg.write_text("weight: fpi-sw\nsolver: generation\nsegments: 6\npaths: 100\narclength: 12\n"
+                   "medium: {sigma_b: 1e-300}\n")
+    one_line(invoke("solve", cfg), "α = 1/(σ_b μ Δs)", "exceeds 1e30")
+    from fpi_cl.config.scene import parse_render_config
+    for bad, key in (({"medium": {"sigma_a": 1e300}}, "medium.sigma_a"),
+                     ({"objects": [{"type": "sphere", "center": [0, 0, 10], "radius": 1.0,
+                                    "sigma_a": 1e300}]}, "sigma_a")):
+        with pytest.raises(UserError, match=key):
+            parse_render_config(bad)
+
+
+def test_perturb_coiling_chains_have_a_limit(tmp_path):
+    result = invoke("perturb-coiling", "x.yaml", "--chains", "1e30")
+    assert result.exit_code == 2 and "--chains" in result.stderr
