@@ -24,6 +24,13 @@ def _nonnegative_float(ctx, param, value):
     return value
 
 
+def _grid_name(ctx, param, value):
+    # what a render config's `grid:` accepts: a name it can give back
+    if not value or len(value) > 100 or any(ord(c) < 32 for c in value):
+        raise click.BadParameter("must be a name of 1 to 100 characters without control characters")
+    return value
+
+
 @click.command("render")
 @click.argument("configs", nargs=-1, required=True, metavar="CONFIG...")
 @device_option
@@ -102,7 +109,8 @@ def render_command(ctx, configs, device_spec, out_dir, paths_per_pixel, seed, ti
               help="Voxel edge in the mesh's units (default: its longest side / 64).")
 @click.option("--density", type=float, default=1.0, show_default=True, callback=_nonnegative_float,
               help="Density inside the mesh.")
-@click.option("--grid", "grid_name", default="density", show_default=True, help="Grid name.")
+@click.option("--grid", "grid_name", default="density", show_default=True, callback=_grid_name,
+              help="Grid name.")
 @click.option("--half-width", type=float, default=3.0, show_default=True, callback=_positive_float,
               help="Narrow band of the level set, in voxels.")
 def make_vdb(mesh, out, voxel_size, density, grid_name, half_width):
@@ -113,6 +121,7 @@ def make_vdb(mesh, out, voxel_size, density, grid_name, half_width):
     out = check_writable(out, inputs=[mesh], key="OUT.vdb")      # before the work: not the mesh, a writable name
     points, triangles = vdb.read_mesh(mesh)
     points, triangles, holes = vdb.close_holes(points, triangles)
+    vdb.check_encloses_volume(points, triangles, mesh)
     size = voxel_size or vdb.default_voxel_size(points)
     grid = vdb.mesh_to_fog(points, triangles, size, density, half_width, grid_name)
     vdb.write_grid(out, grid)
@@ -128,7 +137,8 @@ def make_vdb(mesh, out, voxel_size, density, grid_name, half_width):
               help="Noise seed.")
 @click.option("--density", type=float, default=1.0, show_default=True, callback=_nonnegative_float,
               help="Peak density.")
-@click.option("--grid", "grid_name", default="density", show_default=True, help="Grid name.")
+@click.option("--grid", "grid_name", default="density", show_default=True, callback=_grid_name,
+              help="Grid name.")
 def make_cloud(out, resolution, seed, density, grid_name):
     """Write a procedural noise cloud (density in [0, 1] × --density, spanning [-1, 1]³;
     place it with a render config's transform)."""

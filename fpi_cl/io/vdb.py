@@ -125,7 +125,13 @@ def _read_ply(path: Path):
                 for p in props:
                     if p[0] == "list":
                         n = scalar(p[1])
-                        row[p[3]] = [scalar(p[2]) for _ in range(n)]
+                        if not (isinstance(n, int) and n >= 0):
+                            raise ValueError("a list length must be a count")
+                        items = [scalar(p[2]) for _ in range(n)]
+                        if p[3] in ("vertex_indices", "vertex_index") and any(
+                                float(i) != int(i) for i in items):
+                            raise ValueError("a vertex index must be an integer")
+                        row[p[3]] = [int(i) for i in items] if p[3].startswith("vertex_ind") else items
                     else:
                         row[p[1]] = scalar(p[0])
                 rows.append(row)
@@ -163,6 +169,18 @@ def read_mesh(path) -> tuple[np.ndarray, np.ndarray]:
         # extents of 1e300 overflow in numpy
         raise UserError(f"{path}: vertex coordinates must be at most {MAX_COORDINATE:g} in magnitude")
     return points, tris
+
+
+def check_encloses_volume(points: np.ndarray, triangles: np.ndarray, path) -> None:
+    """A fog volume needs an inside: a line, a flat sheet or repeated-index faces enclose
+    none (|Σ p0 · (p1 × p2)| / 6, after the holes are capped), and gave a grid of a line or
+    a sheet of voxels without a word."""
+    p = np.asarray(points, np.float64)
+    t = np.asarray(triangles, np.int64)
+    volume = abs(float(np.einsum("ij,ij->i", p[t[:, 0]], np.cross(p[t[:, 1]], p[t[:, 2]])).sum())) / 6.0
+    extent = float(np.max(np.ptp(p[np.unique(t)], axis=0)))
+    if not volume > 1e-9 * extent ** 3:
+        raise UserError(f"{path}: the mesh encloses no volume (a line, a flat sheet or degenerate faces)")
 
 
 def close_holes(points: np.ndarray, triangles: np.ndarray):

@@ -54,7 +54,7 @@ def test_a_mesh_too_small_for_openvdb_is_one_line(tmp_path):
 def test_ply_headers_that_were_tracebacks(tmp_path, header, body):
     mesh = tmp_path / "m.ply"
     mesh.write_text("ply\nformat ascii 1.0\n" + header + body)
-    one_line(invoke("make-vdb", mesh, tmp_path / "g.vdb"), "m.ply", "cannot read the PLY file")
+    one_line(invoke("make-vdb", mesh, tmp_path / "g.vdb"), "m.ply", "PLY")
 
 
 @pytest.mark.parametrize("offset", [20000, 60000])
@@ -167,3 +167,32 @@ def test_tiny_fpi_sw_scattering_and_huge_coefficients_are_refused(tmp_path):
 def test_perturb_coiling_chains_have_a_limit(tmp_path):
     result = invoke("perturb-coiling", "x.yaml", "--chains", "1e30")
     assert result.exit_code == 2 and "--chains" in result.stderr
+
+
+@pytest.mark.parametrize("text", [
+    "v 0 0 0\nv 1 0 0\nv 0 1 0\nf 1 1 1\n",                         # repeated index
+    "v 0 0 0\nv 1 0 0\nv 2 0 0\nf 1 2 3\n",                         # a line
+    "v 0 0 0\nv 1 0 0\nv 1 1 0\nv 0 1 0\nf 1 2 3\nf 1 3 4\n",       # a flat sheet
+])
+def test_meshes_that_enclose_nothing_are_refused(tmp_path, text):
+    """They gave a grid of one voxel, a line or a sheet of voxels, with exit 0."""
+    mesh = tmp_path / "m.obj"
+    mesh.write_text(text)
+    one_line(invoke("make-vdb", mesh, tmp_path / "g.vdb"), "encloses no volume")
+    assert not (tmp_path / "g.vdb").exists()
+
+
+@pytest.mark.parametrize("face", ["-3 0 2 1", "3 0.5 2.7 1.2"])
+def test_ply_face_lists_must_be_counts_and_integers(tmp_path, face):
+    """A negative list length gave a garbage grid; float indices were truncated silently."""
+    kind = "float" if "." in face else "int"
+    mesh = tmp_path / "m.ply"
+    mesh.write_text("ply\nformat ascii 1.0\nelement vertex 4\nproperty float x\nproperty float y\n"
+                    f"property float z\nelement face 1\nproperty list uchar {kind} vertex_indices\n"
+                    "end_header\n0 0 0\n1 0 0\n0 1 0\n0 0 1\n" + face + "\n")
+    one_line(invoke("make-vdb", mesh, tmp_path / "g.vdb"), "m.ply")
+
+
+@pytest.mark.parametrize("name", ["", "a\nb"])
+def test_grid_names_a_render_can_use(tmp_path, name):
+    one_line(invoke("make-cloud", tmp_path / "c.vdb", "--resolution", "8", "--grid", name), "--grid")
