@@ -14,8 +14,32 @@ def _note_interrupt(signum, frame):
     # finished, one line, 130) must not be cut short; at interpreter exit Python's default
     # handler would otherwise let the second one kill the process.
     _interrupts.append(signum)
+    _stderr.muted = True
     signal.signal(signal.SIGINT, signal.SIG_IGN)
     signal.default_int_handler(signum, frame)
+
+
+class _StderrAfterInterrupt:
+    """stderr, but between a Ctrl-C and fpi-cl's own line about it ("interrupted...",
+    "error: ...") the text libraries print on their way out is dropped (scipy's generated
+    code prints "Error in generated code: ..." when an interrupt lands in its import)."""
+
+    def __init__(self, stream):
+        self._stream = stream
+        self.muted = False
+
+    def write(self, text):
+        if self.muted:
+            if not text.lstrip().startswith(("interrupted", "error: ")):
+                return len(text)
+            self.muted = False
+        return self._stream.write(text)
+
+    def __getattr__(self, name):
+        return getattr(self._stream, name)
+
+
+_stderr = _StderrAfterInterrupt(sys.stderr)
 
 
 def _quiet_after_interrupt(unraisable, _default=sys.unraisablehook):
@@ -29,6 +53,8 @@ def _quiet_after_interrupt(unraisable, _default=sys.unraisablehook):
 def main():
     signal.signal(signal.SIGINT, _note_interrupt)
     sys.unraisablehook = _quiet_after_interrupt
+    global _stderr
+    _stderr = sys.stderr = _StderrAfterInterrupt(sys.stderr)
     try:
         from fpi_cl.cli.app import main as group
     except BaseException as err:

@@ -23,6 +23,12 @@ def test_ctrl_c_while_the_commands_load(monkeypatch, capsys):
             raise KeyboardInterrupt
         return real_import(name, *args, **kwargs)
     monkeypatch.setattr(builtins, "__import__", interrupted)
+    # main() installs its SIGINT handler, unraisable hook and stderr filter: keep them
+    # out of the test process
+    import sys
+    monkeypatch.setattr(entry.signal, "signal", lambda *args: None)
+    monkeypatch.setattr(sys, "unraisablehook", sys.unraisablehook)
+    monkeypatch.setattr(sys, "stderr", sys.stderr)
     with pytest.raises(SystemExit) as done:
         entry.main()
     assert done.value.code == 130 and capsys.readouterr().err == "interrupted\n"
@@ -84,3 +90,19 @@ def test_a_burst_of_ctrl_c_early_still_exits_130(tmp_path):
     stdout, stderr = p.communicate(timeout=60)
     assert p.returncode == 130, (p.returncode, stderr)
     assert "Traceback" not in stderr and len(stderr.splitlines()) <= 2, stderr
+
+
+def test_library_noise_between_a_ctrl_c_and_our_line_is_dropped():
+    """scipy prints "Error in generated code: ..." when an interrupt lands in its import
+    (a CI run failed on it): between the interrupt and fpi-cl's own line, stderr text is
+    dropped; ours and everything after it pass."""
+    import io
+    from fpi_cl.cli import _StderrAfterInterrupt
+    sink = io.StringIO()
+    err = _StderrAfterInterrupt(sink)
+    err.write("before\n")
+    err.muted = True
+    err.write("Error in generated code:\ndef cgs(A, b):\n")
+    err.write("interrupted: 0 of 3 conditions finished\n")
+    err.write("wrote out.json\n")
+    assert sink.getvalue() == "before\ninterrupted: 0 of 3 conditions finished\nwrote out.json\n"

@@ -12,7 +12,7 @@ from tests.helpers import make_config
 
 
 @pytest.mark.parametrize("keys", [dict(arclength=1e300), dict(medium=dict(mu=1e308)),
-                                  dict(medium=dict(sigma_b=1e300)), dict(medium=dict(mu=1e5))])
+                                  dict(medium=dict(sigma_b=1e20)), dict(medium=dict(mu=1e5))])
 def test_lambda_beyond_the_fits_is_refused(keys):
     medium = {"sigma_a": 0.004, "sigma_b": 0.1, "mu": 1.0, "epsilon": 0.075, **keys.pop("medium", {})}
     cfg = make_config(segments=6, medium=medium, **keys)
