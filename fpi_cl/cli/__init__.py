@@ -14,7 +14,8 @@ def _note_interrupt(signum, frame):
     # finished, one line, 130) must not be cut short; at interpreter exit Python's default
     # handler would otherwise let the second one kill the process.
     _interrupts.append(signum)
-    _stderr.muted = True
+    if _stderr is not None:
+        _stderr.muted = True
     signal.signal(signal.SIGINT, signal.SIG_IGN)
     signal.default_int_handler(signum, frame)
 
@@ -39,7 +40,7 @@ class _StderrAfterInterrupt:
         return getattr(self._stream, name)
 
 
-_stderr = _StderrAfterInterrupt(sys.stderr)
+_stderr = None     # main() wraps sys.stderr
 
 
 def _quiet_after_interrupt(unraisable, _default=sys.unraisablehook):

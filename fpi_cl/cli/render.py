@@ -59,10 +59,11 @@ def render_command(ctx, configs, device_spec, out_dir, paths_per_pixel, seed, ti
         if other != sc.source:
             raise UserError(f"{sc.source}: output.name: '{sc.config.output.name}' is also the "
                             f"output of {other}")
+    from fpi_cl.io.images import RENDER_SET_SUFFIXES
     from fpi_cl.io.output import prepare_out_dir
     out = prepare_out_dir(out_dir)
     for sc in scenes:      # a folder where one of a set's files goes: refused before rendering
-        for suffix in (".exr", ".png", "_error.exr", ".json"):
+        for suffix in RENDER_SET_SUFFIXES:
             target = out / f"{sc.config.output.name}{suffix}"
             if target.is_dir():
                 raise UserError(f"{sc.source}: output.name: {target} is a directory")

@@ -134,6 +134,10 @@ class OutputSet:
         self._pending = []
 
 
+# A render set: NAME + each suffix, renamed into place in this order (the sidecar last).
+RENDER_SET_SUFFIXES = (".exr", ".png", "_error.exr", ".json")
+
+
 def write_render(directory, name: str, log10_values: np.ndarray, rel_stderr: np.ndarray,
                  sidecar: dict) -> dict:
     """NAME.exr, NAME.png, NAME_error.exr and NAME.json in `directory`; returns the paths

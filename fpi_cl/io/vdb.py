@@ -128,10 +128,11 @@ def _read_ply(path: Path):
                         if not (isinstance(n, int) and n >= 0):
                             raise ValueError("a list length must be a count")
                         items = [scalar(p[2]) for _ in range(n)]
-                        if p[3] in ("vertex_indices", "vertex_index") and any(
-                                float(i) != int(i) for i in items):
-                            raise ValueError("a vertex index must be an integer")
-                        row[p[3]] = [int(i) for i in items] if p[3].startswith("vertex_ind") else items
+                        if p[3] in ("vertex_indices", "vertex_index"):
+                            if any(float(i) != int(i) for i in items):
+                                raise ValueError("a vertex index must be an integer")
+                            items = [int(i) for i in items]
+                        row[p[3]] = items
                     else:
                         row[p[1]] = scalar(p[0])
                 rows.append(row)

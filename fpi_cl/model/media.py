@@ -101,7 +101,7 @@ def read_vdb_grid(path: Path, grid_name: str, where: str):
                 why = f"OpenVDB crashed on it (signal {-child.returncode}): its data are corrupt"
             else:
                 last = (child.stderr.strip().splitlines() or ["no message"])[-1]
-                why = f"OpenVDB failed on it ({' '.join(last.split())[:80]})"
+                why = f"OpenVDB failed on it ({_openvdb_said(last)})"
             raise UserError(f"{where}.file: {path} is not a readable OpenVDB file: {why}")
         answer = json.loads(Path(tmp, "answer.json").read_text())
         if "error" in answer:
@@ -109,6 +109,11 @@ def read_vdb_grid(path: Path, grid_name: str, where: str):
         values = np.load(Path(tmp, "values.npy"))
     return (values, np.array(answer["lo"], np.int64), np.array(answer["a"], float),
             np.array(answer["o"], float))
+
+
+def _openvdb_said(err) -> str:
+    # OpenVDB's messages pad with runs of spaces, and some are empty
+    return " ".join(str(err).split())[:80] or "OpenVDB gives no reason"
 
 
 def _cap_child_memory():
@@ -139,8 +144,7 @@ def _read_vdb_grid_here(path: Path, grid_name: str, where: str):
     try:
         metas = vdb.readAllGridMetadata(str(path))
     except Exception as err:  # pyopenvdb raises its own types (IoError, ...)
-        said = " ".join(str(err).split())[:80] or "OpenVDB gives no reason"   # its messages pad with spaces
-        raise UserError(f"{where}.file: {path} is not a readable OpenVDB file ({said})") from None
+        raise UserError(f"{where}.file: {path} is not a readable OpenVDB file ({_openvdb_said(err)})") from None
     names = [m.name for m in metas]
     if grid_name not in names:
         has = ", ".join(repr(n) for n in names) or "no grids"
@@ -149,7 +153,7 @@ def _read_vdb_grid_here(path: Path, grid_name: str, where: str):
         grid = vdb.read(str(path), grid_name)
     except Exception as err:   # corrupt data: OpenVDB's own types (RuntimeError, IoError, ...)
         raise UserError(f"{where}.file: {path}: grid {grid_name!r} cannot be read "
-                        f"({' '.join(str(err).split())[:80] or 'OpenVDB gives no reason'})") from None
+                        f"({_openvdb_said(err)})") from None
     if not isinstance(grid, vdb.FloatGrid):
         raise UserError(f"{where}.grid: {grid_name!r} in {path} is a {grid.valueTypeName} grid; "
                         "a float (density) grid is needed")
@@ -168,7 +172,7 @@ def _read_vdb_grid_here(path: Path, grid_name: str, where: str):
         grid.copyToArray(values, ijk=tuple(int(c) for c in lo))
     except Exception as err:   # blocks read lazily, so corrupt data can surface only here
         raise UserError(f"{where}.file: {path}: grid {grid_name!r} cannot be read "
-                        f"({' '.join(str(err).split())[:80] or 'OpenVDB gives no reason'})") from None
+                        f"({_openvdb_said(err)})") from None
     if not np.all(np.isfinite(values)):
         raise UserError(f"{where}.grid: {grid_name!r} holds NaN or infinite values")
     if values.min() < 0.0:

@@ -227,9 +227,9 @@ def check_weight_range(config: SolveConfig, bcs) -> None:
     if config.weight == "fpi-sw" and bcs:
         # α = 1/(σ_b μ Δs) goes to the kernels as a float: past 1e30 it overflows there
         m = config.medium
-        product = m.sigma_b * m.mu * min(bc.ds for bc in bcs)
-        if 0.0 < product < 1e-30:
-            raise UserError(f"medium: FPI-SW's α = 1/(σ_b μ Δs) = {1.0 / product:.3g} exceeds 1e30 "
+        alpha = sw_alpha(m.sigma_b, m.mu, min(bc.ds for bc in bcs)) if m.sigma_b > 0.0 else 0.0
+        if alpha > 1e30:
+            raise UserError(f"medium: FPI-SW's α = 1/(σ_b μ Δs) = {alpha:.3g} exceeds 1e30 "
                             f"(σ_b {m.sigma_b:g}, μ {m.mu:g}); use a larger σ_b")
     if config.weight != "fpi-rt" or not bcs:
         return

@@ -294,14 +294,13 @@ class Renderer:
 
     # --- the render --------------------------------------------------------------------
 
-    def pass_plan(self) -> tuple[int, int, int]:
-        """(items per pixel, items per pass, passes that hold samples). Every pixel owns a
-        power-of-two block of items; a pass is an aligned power-of-two part of each block,
-        at most PASSES of them, and passes past the last sample hold only empty records."""
+    def pass_plan(self) -> tuple[int, int]:
+        """(items per pass, passes that hold samples). Every pixel owns a power-of-two
+        block of items; a pass is an aligned power-of-two part of each block, at most PASSES
+        of them, and passes past the last sample hold only empty records (not run)."""
         spp = self.config.paths_per_pixel
-        per_pixel = pow2_at_least(-(-spp // CHUNK))
-        per_pass = max(1, per_pixel // PASSES)
-        return per_pixel, per_pass, -(-spp // (per_pass * CHUNK))
+        per_pass = max(1, pow2_at_least(-(-spp // CHUNK)) // PASSES)
+        return per_pass, -(-spp // (per_pass * CHUNK))
 
     def run(self, progress: Optional[Callable[[int], None]] = None,
             time_limit: Optional[float] = None) -> RenderResult:
@@ -316,7 +315,7 @@ class Renderer:
         first pass has finished raises KeyboardInterrupt."""
         c = self.config
         spp, n_pix = c.paths_per_pixel, self.plane.n_pixels
-        per_pixel, per_pass, passes = self.pass_plan()
+        per_pass, passes = self.pass_plan()
         kernel = self.kernel("render")
         group = min(self.host.work_group(kernel, c.work_group_size), per_pass)
         size = first_launch_items(c.batch_paths, group)
