@@ -134,7 +134,11 @@ class RenderConfig(Strict):
     paths_per_pixel: int = Field(20000, ge=2, le=MAX_PATHS)   # one path has no standard error
     seed: int = Field(1, ge=0, lt=2 ** 64)
     precision: Literal["float", "double"] = "float"
-    # The path generator's split proposal, as for solves (docs/method.md §2).
+    # How a pixel's paths are drawn (docs/method.md §6.8): `guided`, tangents walked from
+    # the emitter towards the pixel and closed on it with S and ω as free variables; or
+    # `generator`, ω and S first, then a path from the split generator (§6.3).
+    sampler: Literal["guided", "generator"] = "guided"
+    # The path generator's split proposal, as for solves (docs/method.md §2); `generator` only.
     midpoint: Literal["bridge", "uniform", "dissertation"] = "bridge"
     emitter: Emitter = Emitter()
     receiver: Receiver = Receiver()

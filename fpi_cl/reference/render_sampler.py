@@ -1,389 +1,360 @@
-"""A weight-aware sampler for one render pixel (docs/method.md §6.8): the numpy design and
-oracle of the kernel to come. The render kernel does not use it yet; tests check it against
-the random-flight quadrature and today's render, and `python -m fpi_cl.studies.render_sampler`
-measures it against today's sampler.
+"""The guided render sampler in numpy (docs/method.md §6.8): the mirror and oracle of
+kernels/guided.clh and guided_render_sample in kernels/render.clh, function for function
+and with the same Philox uniforms, so a test can compare the kernel's samples one by one.
+The kernel's header has the derivation; in short, for a pixel x_p of a beam (x_S, ω_S),
 
-The pixel integral (eq. 6.1, irradiance, homogeneous medium) written on tangents:
+    contribution = W (ω·n)⁺ 1[S ≤ f S_min(ω)] v M / (L |r| p(s) p(ψ) Π_j q_j(T_{j+1})),
 
-    E(x_p) = ∫ dS ∫ ∏_{i=1}^{M-1} dΩ(T_i) δ³(D − Δs Σ_{i=0}^{M-1} T_i) W(T) (ω·n)⁺ 1[S ≤ f S_min(ω)],
-
-with T_0 = ω_S, T_{M-1} = ω, Δs = S/M, D = x_p − x_S, and
-W = e^{−σ_t S} ∏_{j=0}^{M-2} K_λ(|T_{j+1} − T_j|²),  λ = σ_b Δs N_p (§3.1).
-(The Δs^{-3} of G_M and the δ³ in units of Δs combine into this δ³ in physical units.)
-
-Sampler ("guided forward walk + (s, ψ) closure"):
-
-1. Forward walk T_1 … T_{M-3}: step j draws T_{j+1} from a finite vMF mixture
-       q_j(T') = (1−δ) Σ_k π_k vMF(T'; V_k/|V_k|, |V_k|) + δ Σ_k (m_k/Z_0) vMF(T'; T_j, κ_k),
-       V_k = κ_k T_j + η_k d_j,  κ_k = 1/a_k,
-   i.e. each Gaussian term of the FPI-RT kernel (exactly a vMF of concentration 1/a_k on the
-   sphere, mass m_k) tilted by exp(η_k d_j·T') towards an aim direction d_j: from the current
-   point to the point of the emitter→pixel ray that the remaining steps can reach. A tilted
-   vMF is again a vMF. δ is a defensive share of the untilted kernel (without it the weights'
-   variance is infinite). Every q_j is evaluated as the full mixture; the aim, tilts and
-   shares depend only on the past, so the estimator stays unbiased (sequential importance
-   sampling). Options() with drift = aim_conc = broad_floor = 0 is the plain kernel walk.
-2. Closure: with P = Σ_{i=0}^{M-3} T_i (units of Δs) the remaining condition is
-       T_{M-2} + ω = r(v) = v D − P,   v = 1/Δs = M/S,
-   two unit vectors with a given sum: |r| ≤ 2, a circle. Write P = P_∥ D̂ + P_⊥,
-   s = v L − P_∥ ∈ [−h, h], h = sqrt(4 − |P_⊥|²); then r = s D̂ − P_⊥, and the last joint's
-   turn t = |ω − T_{M-2}|² = 4 − |r|² = h² − s² depends on s only. s is drawn from a
-   defensive mixture of a uniform on [s_lo, h] and a truncated exponential in u = h − s
-   (rate h/ε², the narrow term's shape near t = 0); then ψ on the circle from the mixture of
-   von Mises laws that is exactly ∝ K_λ(S)(T_{M-3}·T_{M-2}(ψ)) (T_{M-3}·T_{M-2}(ψ) =
-   A + B cos(ψ − ψ0), so each term integrates to 2π e^{(A−1+B)/a_k} I0e(B/a_k)).
-   The change of variables:  dS = M/(v² L) ds,  δ³ → v³,  dμ_2^r = dψ/|r|.
-
-   contribution = W (ω·n)⁺ 1[S ≤ f S_min(ω)] · v³ · M/(v²L) / (|r| p(s) p(ψ|s) ∏_j q_j(T_{j+1})).
-
-Random numbers come from numpy's Generator here; the kernel will draw them from Philox.
+with a forward walk T_1 … T_{M-3} from five-component vMF mixtures aimed at the pixel, a
+closure (s, then S = M/v, then ψ on the circle T_{M-2} + ω = r), and W the FPI-RT weight of
+the whole path at its world points. The joint weights here are the exact series (the
+kernel's are fits to 1e-5), and the media are `Media.sigma_at`, the kernel's own mirror.
 """
 from __future__ import annotations
 
 import math
-from dataclasses import dataclass, field
+from dataclasses import dataclass
+from typing import Callable, Optional
 
 import numpy as np
-from scipy.special import gammaln, i0e, logsumexp
+from scipy.special import gammaln, logsumexp
 
-from fpi_cl.model.frame import dot, frame_basis as frame   # Duff et al. (2017) basis
+from fpi_cl.config.scene import arclength_roots
+from fpi_cl.model.frame import axis_of, dot, frame_basis
 from fpi_cl.model.weights import phase_norm
+from fpi_cl.reference.philox import DrawStream
+from fpi_cl.render import guided
 
-LOG2PI = math.log(2.0 * math.pi)
+LOG_TWO_PI = math.log(2.0 * math.pi)
+UNIFORM_SPHERE = 1.0 / (4.0 * math.pi)
 
-
-# ----------------------------------------------------------------------------------------
-# vector helpers
 
 def norm(a):
     return np.sqrt(dot(a, a))
 
 
-def vmf_log_norm(r):
-    """log C(r) of the vMF density C(r) exp(r (μ·x − 1)) on S²: log(r / (2π (1 − e^{−2r})))."""
-    r = np.asarray(r, float)
-    small = r < 1e-8
-    rs = np.where(small, 1.0, r)
-    val = np.log(rs) - LOG2PI - np.log(-np.expm1(-2.0 * rs))
-    return np.where(small, -math.log(4.0 * math.pi), val)
+def circle_dir(u, e1, e2):
+    phi = 2.0 * math.pi * u
+    return np.cos(phi)[..., None] * e1 + np.sin(phi)[..., None] * e2
 
 
-def vmf_sample(rng, mean, conc):
-    """Rows of vMF(mean, conc) draws (Wood 1994 in 3-D: w = 1 + log(u + (1−u)e^{−2κ})/κ)."""
-    n = mean.shape[0]
-    u = rng.random(n)
-    cs = np.maximum(conc, 1e-12)
-    w = 1.0 + np.log(u + (1.0 - u) * np.exp(-2.0 * cs)) / cs
-    w = np.where(conc < 1e-8, 2.0 * u - 1.0, w)
-    w = np.clip(w, -1.0, 1.0)
-    phi = 2.0 * math.pi * rng.random(n)
-    e1, e2 = frame(mean)
-    st = np.sqrt(np.maximum(0.0, 1.0 - w * w))
-    out = w[:, None] * mean + st[:, None] * (np.cos(phi)[:, None] * e1 + np.sin(phi)[:, None] * e2)
-    return out / norm(out)[:, None]
+# --- vMF on S² ----------------------------------------------------------------------------
+
+def vmf_norm(kappa):
+    kappa = np.asarray(kappa, float)
+    tiny = kappa < 1e-6
+    k = np.where(tiny, 1.0, kappa)
+    return np.where(tiny, UNIFORM_SPHERE, k / (2.0 * math.pi * -np.expm1(-2.0 * k)))
 
 
-# ----------------------------------------------------------------------------------------
-# the FPI-RT joint kernel as a vMF mixture
-
-@dataclass
-class Kernel:
-    """K_λ(t) = Σ_k g_k e^{−t/(2a_k)},  g_k = λ^k/k! (2π a_k)^{−3/2},  a_k = ε² + kμ, t = |T'−T|².
-    λ may be an array (one per sample): coefficients broadcast as (..., k)."""
-    mu: float
-    eps: float
-    kmax: int
-
-    def __post_init__(self):
-        self.k = np.arange(self.kmax + 1, dtype=float)
-        self.a = self.eps ** 2 + self.k * self.mu
-        self.kappa = 1.0 / self.a
-
-    @staticmethod
-    def terms_for(lam_max):
-        return int(lam_max + 15.0 * math.sqrt(lam_max + 1.0) + 40.0)
-
-    def log_g(self, lam):
-        """log g_k, shape lam.shape + (K,)."""
-        lam = np.asarray(lam, float)[..., None]
-        with np.errstate(divide="ignore", invalid="ignore"):
-            kl = np.where(self.k > 0, self.k * np.log(lam), 0.0)
-        return kl - gammaln(self.k + 1.0) - 1.5 * np.log(2.0 * math.pi * self.a)
-
-    def log_mass(self, lam):
-        """log of ∫_{S²} g_k e^{κ_k(c−1)} dΩ = log g_k + log(2π a_k (1 − e^{−2/a_k}))."""
-        return self.log_g(lam) + np.log(2.0 * math.pi * self.a * -np.expm1(-2.0 * self.kappa))
-
-    def log_K(self, t, lam):
-        """log K_λ(t); t (...,), lam broadcastable to t."""
-        t = np.asarray(t, float)
-        lam = np.broadcast_to(np.asarray(lam, float), t.shape)
-        return logsumexp(self.log_g(lam) - t[..., None] * (0.5 * self.kappa), axis=-1)
+def vmf_pdf(x, mean, kappa, norm_):
+    e = x - mean
+    return norm_ * np.exp(-0.5 * kappa * dot(e, e))
 
 
-# ----------------------------------------------------------------------------------------
-# the scene of one pixel
+def vmf_sample(mean, kappa, u_w, u_phi):
+    tiny = kappa < 1e-6
+    k = np.where(tiny, 1.0, kappa)
+    one_minus = -np.log(u_w + (1.0 - u_w) * np.exp(-2.0 * k)) / k
+    one_minus = np.clip(np.where(tiny, 2.0 * (1.0 - u_w), one_minus), 0.0, 2.0)
+    sin_t = np.sqrt(one_minus * (2.0 - one_minus))
+    e1, e2 = frame_basis(mean)
+    x = sin_t[:, None] * circle_dir(u_phi, e1, e2) + (1.0 - one_minus)[:, None] * mean
+    return x / norm(x)[:, None]
+
+
+# --- the walk -----------------------------------------------------------------------------
 
 @dataclass
-class Pixel:
-    segments: int
-    xs: np.ndarray
-    ws: np.ndarray
-    xp: np.ndarray
-    normal: np.ndarray
-    max_factor: float = 4.0
-    sigma_a: float = 0.04
-    sigma_b: float = 0.1
-    mu: float = 1.0
-    eps: float = 0.075
+class GuideFrame:
+    dhat: np.ndarray        # D̂ (3,)
+    length: float           # L
+    kappa0: float
+    kappa1: float
+    eps2: float
+    xs: np.ndarray          # the emitter
+    ds0: float              # L / (M − 2)
+    lambda_per_sigma_b: float
+    sigma: Callable         # world points -> (σ_a, σ_b)
+    share: guided.ShareTable
 
-    def __post_init__(self):
-        self.xs, self.ws, self.xp, self.normal = (np.asarray(v, float) for v in
-                                                   (self.xs, self.ws, self.xp, self.normal))
-        self.D = self.xp - self.xs
-        self.L = float(norm(self.D))
-        self.Dhat = self.D / self.L
-        self.np_ = phase_norm(self.mu)
-        self.sigma_t = self.sigma_a + self.sigma_b
+    @property
+    def uniform_share(self) -> float:
+        return defensive_uniform_share(self.kappa0)
 
-    def lam(self, S):
-        return self.sigma_b * (np.asarray(S) / self.segments) * self.np_
 
-    def s_min(self, omega):
-        """S_min(ω): positive root of eq. 6.2 (as fpi_cl.config.scene.arclength_roots)."""
-        m, n = float(self.segments), float(self.segments - 2)
-        w = self.ws + omega
-        a = dot(w, w) - n * n
-        b = -2.0 * m * dot(w, self.D)
-        c = m * m * dot(self.D, self.D)
-        root = np.sqrt(np.maximum(b * b - 4.0 * a * c, 0.0))
-        q = -0.5 * (b + np.copysign(root, b))
-        with np.errstate(divide="ignore", invalid="ignore"):
-            r1, r2 = q / a, c / q
-        return np.maximum(r1, r2)
+def defensive_uniform_share(kappa0: float) -> float:
+    g = guided.knobs()
+    back = math.exp(-kappa0)
+    return g["DEFENSIVE_UNIFORM"] + g["DEFENSIVE_FLAT"] * back / (1.0 + back)
+
+
+def broad_share_at(gf: GuideFrame, x):
+    _, sb = gf.sigma(gf.xs + gf.ds0 * x)
+    return gf.share.at(sb * gf.ds0 * gf.lambda_per_sigma_b)
+
+
+def aim_direction(x, dhat, left):
+    along = x @ dhat
+    perp = x - along[:, None] * dhat
+    p2 = dot(perp, perp)
+    reach = p2 < left * left
+    v = along + np.sqrt(np.maximum(left * left - p2, 0.0))
+    d = np.where(reach[:, None], v[:, None] * dhat - x, -perp)
+    return axis_of(d, norm(d))
 
 
 @dataclass
-class Options:
-    """Knobs of the proposal (none affects unbiasedness)."""
-    lam0_factor: float = 1.0     # walk kernel λ0 = σ_b (L/M) N_p · factor
-    drift: float = 0.0           # narrow term's bridge drift: turns a fraction drift·3/m of the aim error
-    aim_conc: float = 0.0        # broad terms tilted by η_b = aim_conc towards d (0: untilted)
-    broad_floor: float = 0.0     # extra probability of a broad term when the aim error is large
-    s_uniform: float = 0.1       # defensive uniform weight of the s proposal
-    defensive: float = 0.05      # share of each step drawn from the untilted kernel (tails)
-    unit_weight: bool = False    # W ≡ 1 (the random-flight check)
+class GuideStep:
+    mean0: np.ndarray
+    mean1: np.ndarray
+    kappa0: np.ndarray
+    kappa1: np.ndarray
+    share0: np.ndarray
+    share1: np.ndarray
 
 
-# ----------------------------------------------------------------------------------------
-# forward walk
-
-def aim_direction(X, Dhat, steps_left):
-    """Unit direction from X (units of Δs) to the point of the ray {v D̂, v>0} at distance
-    steps_left (straight there in the remaining steps); towards the ray if it is out of reach."""
-    xpar = X @ Dhat
-    xperp = X - xpar[:, None] * Dhat
-    p = norm(xperp)
-    reach = p < steps_left
-    v = xpar + np.sqrt(np.maximum(steps_left ** 2 - p * p, 0.0))
-    d = v[:, None] * Dhat - X
-    d_far = -xperp
-    d = np.where(reach[:, None], d, d_far)
-    return d / np.maximum(norm(d), 1e-300)[:, None]
+def guide_step(gf: GuideFrame, x, t, d, left: float) -> GuideStep:
+    g = guided.knobs()
+    f = min(0.9, 3.0 * g["DRIFT"] / left)
+    eta = gf.kappa0 * f / (1.0 - f)
+    v0 = gf.kappa0 * t + eta * d
+    v1 = gf.kappa1 * t + min(g["AIM_CONC"], gf.kappa0) * d
+    k0, k1 = norm(v0), norm(v1)
+    delta = 2.0 * np.arcsin(np.minimum(0.5 * norm(t - d), 1.0))
+    ratio = delta / (3.0 * math.sqrt(gf.eps2 * left))
+    want = g["BROAD_FLOOR"] * np.minimum(ratio * ratio, 1.0) / left
+    broad = np.minimum(np.maximum(broad_share_at(gf, x), want), g["BROAD_MAX"])
+    kept = 1.0 - g["DEFENSIVE_NARROW"] - g["DEFENSIVE_BROAD"] - gf.uniform_share
+    return GuideStep(axis_of(v0, k0), axis_of(v1, k1), k0, k1, kept * (1.0 - broad), kept * broad)
 
 
-@dataclass
-class StepMixture:
-    """One walk step's proposal: per row, log shares g (n, K'), mean directions (n, K', 3)
-    and concentrations (n, K') of its vMF components."""
-    log_share: np.ndarray
-    mean: np.ndarray
-    conc: np.ndarray
-
-    def log_pdf(self, x):
-        """log q(x) per row, x (n, 3) unit vectors (w.r.t. solid angle)."""
-        c = np.einsum("nki,ni->nk", self.mean, x)
-        return logsumexp(self.log_share + vmf_log_norm(self.conc) + self.conc * (c - 1.0), axis=1)
-
-    def sample(self, rng):
-        n, count = self.log_share.shape
-        cum = np.cumsum(np.exp(self.log_share), axis=1)
-        k = np.minimum((rng.random(n)[:, None] > cum).sum(axis=1), count - 1)
-        idx = np.arange(n)
-        return vmf_sample(rng, self.mean[idx, k], self.conc[idx, k])
+def guide_step_sample(gf: GuideFrame, st: GuideStep, t, u_c, u_w, u_phi):
+    g = guided.knobs()
+    c0 = st.share0
+    c1 = c0 + st.share1
+    c2 = c1 + g["DEFENSIVE_NARROW"]
+    c3 = c2 + g["DEFENSIVE_BROAD"]
+    k0, k1, k2, k3 = u_c <= c0, u_c <= c1, u_c <= c2, u_c <= c3
+    mean = np.where(k1[:, None], np.where(k0[:, None], st.mean0, st.mean1), t)
+    kappa = np.select([k0, k1, k2, k3], [st.kappa0, st.kappa1, gf.kappa0, gf.kappa1], 0.0)
+    return vmf_sample(mean, kappa, u_w, u_phi)
 
 
-def step_mixture(kern, log_mass0, T, d, m_left, opt) -> StepMixture:
-    """The proposal of the step after tangent T, aimed along d with m_left tangents to come."""
-    n = T.shape[0]
-    K = kern.kmax + 1
-    kap = kern.kappa
-    # component probabilities: the untilted term masses, broad share raised when the aim is off
-    logpi = np.broadcast_to(log_mass0 - logsumexp(log_mass0), (n, K)).copy()
-    if opt.broad_floor > 0.0:
-        cosd = np.clip(dot(T, d), -1.0, 1.0)
-        delta = np.arccos(cosd)
-        reach = kern.eps * math.sqrt(max(m_left, 1.0))      # what narrow jitter turns in m_left steps
-        want = opt.broad_floor * np.clip((delta / (3.0 * reach)) ** 2, 0.0, 1.0) / max(m_left, 1.0)
-        pb_nat = -np.expm1(logpi[:, 0])
-        pb = np.maximum(pb_nat, want)
-        logpi[:, 1:] += (np.log(pb) - np.log(pb_nat))[:, None]
-        logpi[:, 0] = np.log1p(-pb)
-    # tilts: narrow term turns a fraction f of the aim error, broad terms aim at d
-    f = np.clip(opt.drift * 3.0 / max(m_left, 1.0), 0.0, 0.9)
-    eta = np.empty(K)
-    eta[0] = kap[0] * f / (1.0 - f)
-    eta[1:] = opt.aim_conc
-    V = kap[None, :, None] * T[:, None, :] + eta[None, :, None] * d[:, None, :]     # (n, K, 3)
-    g = logpi - logsumexp(logpi, axis=1, keepdims=True)
-    if opt.defensive > 0.0 and (opt.drift > 0.0 or opt.aim_conc > 0.0 or opt.broad_floor > 0.0):
-        # defensive share: the untilted kernel itself, weight `defensive`
-        V = np.concatenate([V, kap[None, :, None] * T[:, None, :]], axis=1)
-        g0 = np.broadcast_to(log_mass0 - logsumexp(log_mass0), (n, K))
-        g = np.concatenate([g + math.log1p(-opt.defensive), g0 + math.log(opt.defensive)], axis=1)
-    R = norm(V)
-    mean = V / np.maximum(R, 1e-300)[..., None]
-    return StepMixture(g, mean, R)
+def guide_step_log_pdf(gf: GuideFrame, st: GuideStep, t, x):
+    g = guided.knobs()
+    p = (st.share0 * vmf_pdf(x, st.mean0, st.kappa0, vmf_norm(st.kappa0))
+         + st.share1 * vmf_pdf(x, st.mean1, st.kappa1, vmf_norm(st.kappa1))
+         + g["DEFENSIVE_NARROW"] * vmf_pdf(x, t, gf.kappa0, vmf_norm(gf.kappa0))
+         + g["DEFENSIVE_BROAD"] * vmf_pdf(x, t, gf.kappa1, vmf_norm(gf.kappa1))
+         + gf.uniform_share * UNIFORM_SPHERE)
+    return np.log(p)
 
 
-def walk_step(rng, kern, log_mass0, T, d, m_left, opt):
-    """Draw T' from the step mixture and return (T', log q(T'))."""
-    mix = step_mixture(kern, log_mass0, T, d, m_left, opt)
-    Tn = mix.sample(rng)
-    return Tn, mix.log_pdf(Tn)
+# --- the closure --------------------------------------------------------------------------
 
-
-def psi_log_weights(kern, lam, A, B):
-    """The ψ mixture of the closure: (log of each von Mises term's share (n, K), log I (n,),
-    concentrations (n, K)); p(ψ) = K_λ(2(1 − A − B cos(ψ − ψ0))) / I exactly."""
-    lg = kern.log_g(lam)
-    conc = B[:, None] * kern.kappa[None, :]
-    log_int = lg + (A - 1.0 + B)[:, None] * kern.kappa[None, :] + LOG2PI + np.log(i0e(conc))
-    log_I = logsumexp(log_int, axis=1)
-    return log_int - log_I[:, None], log_I, conc
-
-
-def psi_sample(rng, log_share, conc):
-    """ψ − ψ0 from the von Mises mixture of psi_log_weights, in (−π, π]."""
-    n, count = log_share.shape
-    k = np.minimum((rng.random(n)[:, None] > np.cumsum(np.exp(log_share), axis=1)).sum(axis=1), count - 1)
-    ck = conc[np.arange(n), k]
-    return np.where(ck > 1e-8, rng.vonmises(0.0, np.maximum(ck, 1e-8)), rng.uniform(-np.pi, np.pi, n))
-
-
-def psi_log_pdf(kern, lam, A, B, dpsi, log_I):
-    """log p(ψ) of psi_sample: log K_λ(2(1 − A − B cos(ψ − ψ0))) − log I."""
-    return kern.log_K(2.0 * (1.0 - (A + B * np.cos(dpsi))), lam) - log_I
-
-
-def s_sample(rng, width, rate, uniform_share):
-    """u = h − s on [0, width]: uniform with weight `uniform_share`, else the truncated
-    exponential of `rate` (by inversion)."""
-    n = np.shape(width)[0]
-    pick_u = rng.random(n) < uniform_share
-    u1 = rng.random(n)
+def closure_u_sample(width, rate, u_c, u_v):
     trunc = -np.expm1(-rate * width)
-    u = np.where(pick_u, u1 * width, -np.log1p(-u1 * trunc) / rate)
+    u = np.where(u_c <= guided.knobs()["CLOSE_UNIFORM"], u_v * width, -np.log1p(-u_v * trunc) / rate)
     return np.clip(u, 0.0, width)
 
 
-def s_log_pdf(u, width, rate, uniform_share):
-    """log p(s) of the closure's s = h − u: uniform on [0, width] in u with weight
-    `uniform_share`, else the exponential of `rate` truncated to it."""
+def closure_u_log_pdf(u, width, rate):
+    w = guided.knobs()["CLOSE_UNIFORM"]
     trunc = -np.expm1(-rate * width)
-    return np.log(uniform_share / width + (1.0 - uniform_share) * rate * np.exp(-rate * u) / trunc)
+    return np.log(w / width + (1.0 - w) * rate * np.exp(-rate * u) / trunc)
 
 
-# ----------------------------------------------------------------------------------------
-# the estimator
+def wrapped_cauchy_rho(kappa):
+    y = 2.0 * np.sqrt(kappa) / (1.0 + np.sqrt(1.0 + 4.0 * kappa))
+    return y * y
 
-def sample_pixel(px: Pixel, n: int, rng, opt: Options = Options(), return_paths=False):
-    """n samples of the pixel estimator: (log contributions (−inf for 0), diagnostics)."""
-    M = px.segments
-    lam0 = px.sigma_b * (px.L / M) * px.np_ * opt.lam0_factor
-    # enough terms for the λ of every S the closure can pick (S ≤ f S_min ≤ f·M L/(M−4))
-    lam_max = px.sigma_b * px.max_factor * px.L / (M - 4) * px.np_
-    kern = Kernel(px.mu, px.eps, Kernel.terms_for(max(lam0, lam_max)))
-    log_mass0 = kern.log_mass(lam0)
-    T = np.broadcast_to(px.ws, (n, 3)).copy()
-    X = T.copy()                    # position after the tangents so far (units of Δs, from x_S)
-    tangents = [T]
-    logq = np.zeros(n)
-    for j in range(M - 3):          # draws T_1 … T_{M-3}
-        m_left = float(M - 1 - j)    # tangents T_{j+1} … T_{M-1} still to come
-        d = aim_direction(X, px.Dhat, m_left)
-        T, lq = walk_step(rng, kern, log_mass0, T, d, m_left, opt)
-        logq += lq
-        X = X + T
-        tangents.append(T)
-    P, Ta = X, T
 
-    # --- closure over (s, ψ) -------------------------------------------------------------
-    Ppar = P @ px.Dhat
-    Pperp = P - Ppar[:, None] * px.Dhat
-    p2 = dot(Pperp, Pperp)
-    ok = p2 < 4.0
+def wrapped_cauchy_pdf(dpsi, rho):
+    h = np.sin(0.5 * dpsi)
+    one = 1.0 - rho
+    return (1.0 - rho * rho) / (2.0 * math.pi * (one * one + 4.0 * rho * h * h))
+
+
+def psi_sample(rho0, rho1, u_c, u_v):
+    g = guided.knobs()
+    rho = np.where(u_c <= g["PSI_UNIFORM"], 0.0,
+                   np.where(u_c <= g["PSI_UNIFORM"] + g["PSI_BROAD"], rho1, rho0))
+    return 2.0 * np.arctan((1.0 - rho) / (1.0 + rho) * np.tan(math.pi * (u_v - 0.5)))
+
+
+def psi_log_pdf(dpsi, rho0, rho1):
+    g = guided.knobs()
+    narrow = 1.0 - g["PSI_UNIFORM"] - g["PSI_BROAD"]
+    return np.log(narrow * wrapped_cauchy_pdf(dpsi, rho0) + g["PSI_BROAD"] * wrapped_cauchy_pdf(dpsi, rho1)
+                  + g["PSI_UNIFORM"] / (2.0 * math.pi))
+
+
+# --- the target ---------------------------------------------------------------------------
+
+def log_joint_weight(t, lam, mu, eps):
+    """log K_λ(t) = log Σ_k λ^k/k! (2π a_k)^{-3/2} e^{−t/(2 a_k)} per element (exact series;
+    λ and t arrays of one shape)."""
+    t = np.asarray(t, float)
+    lam = np.broadcast_to(np.asarray(lam, float), t.shape)
+    top = float(lam.max()) if lam.size else 0.0
+    k = np.arange(int(top + 15.0 * math.sqrt(top + 1.0) + 40.0) + 1, dtype=float)
+    a = eps * eps + k * mu
+    with np.errstate(divide="ignore", invalid="ignore"):
+        kl = np.where(k > 0, k * np.log(lam[..., None]), 0.0)
+    terms = kl - gammaln(k + 1.0) - 1.5 * np.log(2.0 * math.pi * a) - t[..., None] / (2.0 * a)
+    return logsumexp(terms, axis=-1)
+
+
+@dataclass
+class Scene:
+    """One render's beam, plane and medium, as the kernel's Scene and media see them."""
+    segments: int
+    xs: np.ndarray
+    ws: np.ndarray
+    normal: np.ndarray
+    span_factor: float
+    mu: float
+    eps: float
+    sigma: Callable                 # world points (..., 3) -> (σ_a, σ_b)
+    share: guided.ShareTable
+    irradiance: bool = True
+    unit_weight: bool = False
+
+    @classmethod
+    def from_config(cls, config, lambda_max: float, media=None, unit_weight: bool = False) -> "Scene":
+        """`lambda_max`: the renderer's (its broad-share table spans [0, λ_max])."""
+        m = config.medium
+        if media is None:
+            def sigma(p):
+                shape = np.shape(p)[:-1]
+                return np.full(shape, m.sigma_a), np.full(shape, m.sigma_b)
+        else:
+            sigma = media.sigma_at
+        n = np.asarray(config.receiver.normal, float)
+        share = guided.scene_constants(config, lambda_max)["share"]
+        return cls(config.segments, np.asarray(config.emitter.position, float),
+                   np.asarray(config.emitter.direction, float), n / np.linalg.norm(n),
+                   config.arclength.max_factor - 1.0, m.mu, m.epsilon, sigma,
+                   share, config.receiver.integrate == "irradiance",
+                   unit_weight)
+
+
+class RenderSink:
+    """The kernel's RenderSink: weighs joint j at x_{j+1} and the segment ending there."""
+
+    def __init__(self, scene: Scene, ds):
+        self.scene, self.ds = scene, ds
+        self.pos = scene.xs + ds[:, None] * scene.ws
+        self.prev = np.broadcast_to(scene.ws, self.pos.shape)
+        self.lambda_per_sigma = ds * phase_norm(scene.mu)
+        self.log_weight = np.zeros(ds.shape)
+
+    def weigh_point(self, nxt):
+        if self.scene.unit_weight:
+            return
+        sa, sb = self.scene.sigma(self.pos)
+        turn = nxt - self.prev
+        self.log_weight += (log_joint_weight(dot(turn, turn), sb * self.lambda_per_sigma,
+                                             self.scene.mu, self.scene.eps) - (sa + sb) * self.ds)
+
+    def step(self, nxt):
+        self.weigh_point(nxt)
+        self.pos = self.pos + self.ds[:, None] * nxt
+        self.prev = nxt
+
+    def last_segment(self, xr):
+        if not self.scene.unit_weight:
+            sa, sb = self.scene.sigma(np.broadcast_to(xr, self.pos.shape))
+            self.log_weight -= (sa + sb) * self.ds
+
+
+def guided_walk(draws, gf: GuideFrame, ws, n: int, segments: int, sink: Optional[RenderSink]):
+    """P, T_{M-3}, Σ log q_j (0 with a sink, which then gets the steps)."""
+    t = np.broadcast_to(ws, (n, 3)).copy()
+    x = t.copy()
+    log_q = np.zeros(n)
+    for j in range(segments - 3):
+        left = float(segments - 1 - j)
+        d = aim_direction(x, gf.dhat, left)
+        st = guide_step(gf, x, t, d, left)
+        u_c, u_w, u_phi = draws.next(), draws.next(), draws.next()
+        nxt = guide_step_sample(gf, st, t, u_c, u_w, u_phi)
+        if sink is not None:
+            sink.step(nxt)
+        else:
+            log_q += guide_step_log_pdf(gf, st, t, nxt)
+        x = x + nxt
+        t = nxt
+    return x, t, log_q
+
+
+def guided_render_sample(scene: Scene, xr, first: int, count: int, seed: int, pixel: int,
+                         precision: str = "double") -> dict:
+    """Samples first … first+count−1 of `pixel` at receiver point xr: ω, S, S_min and the
+    log contribution (−inf for 0), as the kernel's render_samples writes them."""
+    m = scene.segments
+    idx = np.arange(first, first + count, dtype=np.uint64)
+    xr = np.asarray(xr, float)
+    dvec = xr - scene.xs
+    length = float(np.linalg.norm(dvec))
+    gf = GuideFrame(dvec / length, length, 1.0 / scene.eps ** 2, 1.0 / (scene.eps ** 2 + scene.mu),
+                    scene.eps ** 2, scene.xs, length / (m - 2.0), phase_norm(scene.mu), scene.sigma,
+                    scene.share)
+    p, t_last, log_q = guided_walk(DrawStream(idx, seed, pixel, precision), gf, scene.ws, count, m, None)
+    draws = DrawStream(idx, seed, pixel, precision)
+    for _ in range(3 * (m - 3)):           # the closure's uniforms follow the walk's
+        draws.next()
+
+    p_par = p @ gf.dhat
+    p_perp = p - p_par[:, None] * gf.dhat
+    p2 = dot(p_perp, p_perp)
     h = np.sqrt(np.maximum(4.0 - p2, 0.0))
-    s_lo = np.maximum(-h, -Ppar + 1e-12)
-    ok &= s_lo < h
+    s_lo = np.maximum(-h, -p_par)
+    ok = (p2 < 4.0) & (s_lo < h)
     width = np.where(ok, h - s_lo, 1.0)
-    rate = np.maximum(h / px.eps ** 2, 1e-12)
-    # draw s: defensive uniform or truncated exponential in u = h − s on [0, width]
-    w_u = opt.s_uniform
-    u = s_sample(rng, width, rate, w_u)
-    s = h - u
-    log_ps = s_log_pdf(u, width, rate, w_u)
-    v = (s + Ppar) / px.L
-    ok &= v > 0
+    rate = np.maximum(h / gf.eps2, 1e-300)
+    u_sc, u_sv, u_pc, u_pv = draws.next(), draws.next(), draws.next(), draws.next()
+    u = closure_u_sample(width, rate, u_sc, u_sv)
+    log_ps = closure_u_log_pdf(u, width, rate)
+    s_c = h - u
+    v = (s_c + p_par) / length
+    ok &= v > 0.0
     v = np.where(ok, v, 1.0)
-    S = M / v
-    lam = px.lam(S)
-    t_last = u * (h + s)                       # 4 − |r|² = (h − s)(h + s), no cancellation
-    r = s[:, None] * px.Dhat - Pperp
+    ds = 1.0 / v
+    r = s_c[:, None] * gf.dhat - p_perp
     rn = np.maximum(norm(r), 1e-300)
     rhat = r / rn[:, None]
-    cos_a = np.clip(rn / 2.0, 0.0, 1.0)
-    sin_a = np.sqrt(np.clip(t_last, 0.0, 4.0)) / 2.0
-    e1, e2 = frame(rhat)
-    A = cos_a * dot(Ta, rhat)
-    b1, b2 = dot(Ta, e1), dot(Ta, e2)
-    B = sin_a * np.sqrt(b1 * b1 + b2 * b2)
-    psi0 = np.arctan2(b2, b1)
-    # ψ ~ Σ_k w_k vM(ψ0, B/a_k), w_k ∝ ∫ g_k(λ(S)) e^{(c(ψ)−1)/a_k} dψ  (exactly ∝ K(c(ψ)))
-    log_share, log_I, conc = psi_log_weights(kern, lam, A, B)
-    dpsi = psi_sample(rng, log_share, conc)
-    psi = psi0 + dpsi
-    cdir = np.cos(psi)[:, None] * e1 + np.sin(psi)[:, None] * e2
-    Tb = cos_a[:, None] * rhat + sin_a[:, None] * cdir              # T_{M-2}
-    omega = cos_a[:, None] * rhat - sin_a[:, None] * cdir           # T_{M-1} = ω
-    c_psi = A + B * np.cos(dpsi)
-    # log p(ψ) = log K_λ(S)(c(ψ)) − log I  (von Mises mixture normalised by construction)
-    log_Kpen = kern.log_K(2.0 * (1.0 - c_psi), lam)
-    log_ppsi = log_Kpen - log_I
-    cos_th = omega @ px.normal
-    ok &= cos_th > 0
-    ok &= S <= px.max_factor * px.s_min(omega)
-
-    # --- target weight ----------------------------------------------------------------
-    if opt.unit_weight:
-        logW = np.zeros(n)
-    else:
-        tang = np.stack(tangents[:-1] + [Ta], axis=1)                 # T_0 … T_{M-3}
-        tj = dot(np.diff(tang, axis=1), np.diff(tang, axis=1))        # joints 0 … M-4
-        logW = (-px.sigma_t * S + kern.log_K(tj, lam[:, None]).sum(axis=1)
-                + log_Kpen + kern.log_K(t_last, lam))
+    cos_a = np.minimum(0.5 * rn, 1.0)
+    sin_a = 0.5 * np.sqrt(np.clip(u * (h + s_c), 0.0, 4.0))
+    e1, e2 = frame_basis(rhat)
+    b1, b2 = dot(t_last, e1), dot(t_last, e2)
+    bb = sin_a * np.sqrt(b1 * b1 + b2 * b2)
+    rho0, rho1 = wrapped_cauchy_rho(bb * gf.kappa0), wrapped_cauchy_rho(bb * gf.kappa1)
+    dpsi = psi_sample(rho0, rho1, u_pc, u_pv)
+    log_pp = psi_log_pdf(dpsi, rho0, rho1)
+    psi = np.arctan2(b2, b1) + dpsi
+    ring = np.cos(psi)[:, None] * e1 + np.sin(psi)[:, None] * e2
+    t_pen = cos_a[:, None] * rhat + sin_a[:, None] * ring
+    omega = cos_a[:, None] * rhat - sin_a[:, None] * ring
+    cos_t = omega @ scene.normal
     with np.errstate(divide="ignore", invalid="ignore"):
-        logc = (logW - logq + 3.0 * np.log(v) + math.log(M) - 2.0 * np.log(v) - math.log(px.L)
-                - log_ps - np.log(rn) - log_ppsi + np.log(np.where(cos_th > 0, cos_th, 1.0)))
-    logc = np.where(ok, logc, -np.inf)
-    diag = {"feasible": float(np.mean(p2 < 4.0)), "S": S, "omega": omega}
-    if return_paths:
-        diag["tangents"] = np.stack(tangents[:-1] + [Ta, Tb, omega], axis=1)
-    return logc, diag
+        s_min, _ = arclength_roots(scene.xs, scene.ws, xr, omega, m)
+    ok &= (cos_t > 0.0) & (m * ds <= (1.0 + scene.span_factor) * s_min)
+
+    sink = RenderSink(scene, np.where(ok, ds, 1.0))   # no weights for lanes that do not count
+    guided_walk(DrawStream(idx, seed, pixel, precision), gf, scene.ws, count, m, sink)
+    sink.step(t_pen)
+    sink.weigh_point(omega)
+    sink.last_segment(xr)
+    log_dir = np.log(np.where(cos_t > 0.0, cos_t, 1.0)) if scene.irradiance else -LOG_TWO_PI
+    with np.errstate(divide="ignore", invalid="ignore"):
+        lc = (sink.log_weight - log_q - log_ps - log_pp + np.log(v) + math.log(m) - math.log(length)
+              - np.log(rn) + log_dir)
+    return {"omega": omega, "s": m * ds, "s_min": s_min, "log_contribution": np.where(ok, lc, -np.inf)}
 
 
-# ----------------------------------------------------------------------------------------
-# summaries
+# --- summaries ----------------------------------------------------------------------------
 
 def summarise(logc):
     """(mean, relative standard error, ESS) of samples given by their log contributions."""
@@ -398,13 +369,3 @@ def summarise(logc):
     mean = s1 / n
     var = (s2 / n - mean * mean) / (n - 1)
     return math.exp(mx) * mean, math.sqrt(max(var, 0.0)) / mean, s1 * s1 / s2
-
-
-def run_pixel(px, n, seed=1, opt=Options(), chunk=20000):
-    """All n samples' log contributions, in chunks (memory)."""
-    rng = np.random.default_rng(seed)
-    out = []
-    for s in range(0, n, chunk):
-        lc, _ = sample_pixel(px, min(chunk, n - s), rng, opt)
-        out.append(lc)
-    return np.concatenate(out)

@@ -29,14 +29,17 @@ from fpi_cl.model.media import Media
 from fpi_cl.model.media_weights import LAMBDA_CEILING
 from fpi_cl.model.records import CHUNK, pow2_at_least
 from fpi_cl.model.weights import fit_joint_weights, log_joint_series, phase_norm
+from fpi_cl.render import guided
 from fpi_cl.solvers.generation import WEIGHT_CODES, generator_defines, seed_args
 
 WEIGHT_ERROR_LIMIT = 1e-5   # docs/method.md §3: relative error of W_S
 PASSES = 16                 # a render's passes: what Ctrl-C or --time-limit can keep
 ESS_QUANTILES = (0.0, 0.01, 0.1, 0.5, 0.9, 1.0)
-PHILOX_LAYOUT = ("key = seed; counter = (sample index, 0, draw block, stream = pixel index); "
-                 "pixels row-major from the top-left; a path draws u_theta, u_phi, u_S, then "
-                 "the generator's uniforms")
+PHILOX_COUNTER = ("key = seed; counter = (sample index, 0, draw block, stream = pixel index); "
+                  "pixels row-major from the top-left; ")
+PHILOX_DRAWS = {"generator": "a path draws u_theta, u_phi, u_S, then the generator's uniforms",
+                "guided": "a path draws 3 uniforms per walk step (component, angle, azimuth), "
+                          "then 4 for the closure (s: component, value; psi: component, value)"}
 
 
 # Per-pixel estimates: the records module's vectorised estimates.
@@ -125,8 +128,8 @@ class RenderResult:
             "pixels": list(self.config.receiver.pixels),
             "paths": self.paths,
             "paths_per_pixel": self.config.paths_per_pixel,
-            "sampler": "generator",     # ω, S, then a path from the split generator (§6.3)
-            "philox": PHILOX_LAYOUT,
+            "sampler": self.config.sampler,
+            "philox": PHILOX_COUNTER + PHILOX_DRAWS[self.config.sampler],
             "orientation": "row 0 at the +up edge; columns along up x normal",
             "seconds": self.seconds,
             "paths_per_second": (self.paths / self.seconds["render"]) if self.seconds.get("render") else None,
@@ -177,6 +180,7 @@ class Renderer:
         self.table = fit.table
         self.lambda_max = plan.lambda_max
         self.weights = {**fit.summary(), "ds_max": plan.ds_max, "mu": m.mu, "epsilon": m.epsilon}
+        self.guide = guided.scene_constants(self.config, plan.lambda_max)
 
     def defines(self) -> dict:
         c = self.config
@@ -185,6 +189,7 @@ class Renderer:
                  FPI_COSINE=int(c.receiver.integrate == "irradiance"),
                  FPI_UNIT_WEIGHT=int(self.unit_weight),
                  FPI_ARCLENGTH_LOG=int(c.arclength.sampling == "log"),
+                 FPI_GUIDED=int(c.sampler == "guided"),
                  FPI_MEDIA_SERIES_TERMS=self.series_terms)
         d.update(self.media.kernel_arrays(self.real)["defines"])
         return d
@@ -193,6 +198,7 @@ class Renderer:
         arrays = check_device_memory(self.media, self.device, self.real)
         bufs = {k: self.host.read_only(arrays[k]) for k in ("spheres", "grids", "dims", "data")}
         bufs["weights"] = self.host.read_only(np.asarray(self.weight_table, np.float32))
+        bufs["share"] = self.host.read_only(self.guide["share"].values)
         return bufs
 
     def media_args(self) -> dict:
@@ -214,7 +220,10 @@ class Renderer:
         c = self.config
         return {"emitter4": c.emitter.position, "emitter_dir4": c.emitter.direction,
                 "normal4": self.plane.normal, "span_factor": c.arclength.max_factor - 1.0,
-                "phase_norm": self.phase_norm}
+                "phase_norm": self.phase_norm, "guide_kappa0": self.guide["kappa0"],
+                "guide_kappa1": self.guide["kappa1"], "guide_share": self._buffers["share"],
+                "guide_share_scale": self.guide["share"].scale,
+                "guide_share_last": self.guide["share"].last}
 
     def kernel(self, name: str, program: str = "render.cl"):
         return self.host.kernel(program, self.defines(), name)

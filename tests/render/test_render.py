@@ -89,10 +89,16 @@ def unit_weight_quadrature(cfg, xr, n_theta=32, n_phi=32, n_u=48):
     return float(np.sum(w * f))
 
 
-@pytest.mark.parametrize("integrate, sampling", [("irradiance", "uniform"), ("irradiance", "log"),
-                                                 ("average", "uniform"), ("average", "log")])
-def test_unit_weight_equals_random_flight_quadrature(device, integrate, sampling):
+# The guided sampler's proposal takes its widths from ε: at ε = 1 it is broad enough for
+# the flat W ≡ 1 target (at small ε it is built for FPI-RT's narrow joints, and W ≡ 1 sees
+# mostly its 1 % uniform share: unbiased, but ESS ~ 10).
+@pytest.mark.parametrize("sampler, integrate, sampling, ess_min", [
+    ("generator", "irradiance", "uniform", 5000), ("generator", "irradiance", "log", 5000),
+    ("generator", "average", "uniform", 5000), ("generator", "average", "log", 5000),
+    ("guided", "irradiance", "uniform", 1500), ("guided", "average", "uniform", 1500)])
+def test_unit_weight_equals_random_flight_quadrature(device, sampler, integrate, sampling, ess_min):
     keys = dict(segments=6, paths_per_pixel=1 << 16, seed=3, arclength=dict(sampling=sampling),
+                sampler=sampler, medium=dict(epsilon=1.0 if sampler == "guided" else 0.075),
                 emitter=dict(position=[0, 0, 0], direction=[0, 0, 1]),
                 receiver=dict(center=[0, 0, 3], normal=[0, 0, 1], width=2, height=2, pixels=[3, 3],
                               integrate=integrate))
@@ -102,7 +108,7 @@ def test_unit_weight_equals_random_flight_quadrature(device, integrate, sampling
     value, se = value_and_se(res)
     for pixel in (4, 0, 1, 5):          # the axis, a corner, two edges
         row, col = divmod(pixel, 3)
-        assert res.ess[row, col] > 5000
+        assert res.ess[row, col] > ess_min
         want = unit_weight_quadrature(cfg, plane.centre(pixel))
         z = (value[row, col] - want) / se[row, col]
         assert abs(z) < 4.0, f"pixel {pixel}: {value[row, col]:.5g} vs quadrature {want:.5g} (z = {z:.2f})"
@@ -171,7 +177,7 @@ SPHERE = dict(type="sphere", center=[0, 0, 5], radius=2.0, sigma_a=0.1, sigma_b=
 def side_emitter(device, position):
     c = np.array(SPHERE["center"], float)
     direction = (c - position) / np.linalg.norm(c - position)
-    return run(device, segments=8, paths_per_pixel=8192, seed=21,
+    return run(device, segments=8, paths_per_pixel=16384, seed=21,
                medium=dict(WIDE, sigma_b=0.2), objects=[SPHERE], arclength=dict(sampling="log"),
                emitter=dict(position=list(position), direction=list(direction)),
                receiver=dict(center=[0, 0, 5], normal=[0, 0, 1], width=6, height=6, pixels=[5, 5]))
@@ -244,16 +250,20 @@ def test_media_lookup_matches_mirror_and_placement(device, tmp_path, mixing):
 @pytest.mark.slow
 def test_replace_object_like_its_background_changes_nothing(device):
     """Under `replace` a sphere with the background's own coefficients is no object: the
-    image is bit-identical to the empty scene's; under `add` it doubles σ inside and the
-    image changes."""
+    split generator's image is bit-identical to the empty scene's, the guided sampler's (the
+    same paths, its densities compiled into another program) equal to float rounding; under
+    `add` it doubles σ inside and the image changes."""
     base = dict(segments=6, paths_per_pixel=256, seed=3, arclength=dict(sampling="log"),
                 medium=dict(WIDE, sigma_a=0.04, sigma_b=0.3),
                 receiver=dict(center=[0, 0, 4], normal=[0, 0, 1], width=4, height=4, pixels=[3, 3]))
     same = dict(type="sphere", center=[0, 0, 2], radius=1.5, sigma_a=0.04, sigma_b=0.3)
+    generator = dict(base, sampler="generator")
+    np.testing.assert_array_equal(run(device, objects=[same], **generator).log10,
+                                  run(device, **generator).log10)
     empty = run(device, **base)
     replaced = run(device, objects=[same], **base)
     added = run(device, objects=[same], media_mixing="add", **base)
-    np.testing.assert_array_equal(replaced.log10, empty.log10)
+    np.testing.assert_allclose(replaced.log10, empty.log10, rtol=0, atol=1e-5)
     assert np.max(np.abs(added.log10 - empty.log10)) > 1e-3
 
 
@@ -261,17 +271,21 @@ def test_replace_object_like_its_background_changes_nothing(device):
 def test_constant_vdb_equals_the_homogeneous_medium(device, tmp_path, mixing, object_sigma_b):
     """A grid of density 0.5 around every path gives 0.5 × its σ plus the background's
     (replace: half of it; add: all of it): with the same seed (the same paths) the image
-    equals that homogeneous medium's to float rounding; with another seed, within the
-    standard errors."""
+    equals that homogeneous medium's to float rounding (the split generator, whose paths
+    do not depend on the medium); with the guided sampler, whose proposal reads σ_b, within
+    the standard errors."""
     path = write_vdb(tmp_path / "const.vdb", np.full((40, 40, 40), 0.5, np.float32), voxel=1.0,
                      origin_index=(-20, -20, -15))
     base = dict(segments=8, paths_per_pixel=4096, seed=5, arclength=dict(sampling="log"),
                 receiver=dict(center=[0, 0, 4], normal=[0, 0, 1], width=4, height=4, pixels=[5, 5]))
     vdb = dict(type="vdb", file=str(path), grid="density", sigma_a=0.08, sigma_b=object_sigma_b)
+    generator = dict(base, sampler="generator")
+    with_grid = run(device, medium=dict(WIDE, sigma_a=0.0, sigma_b=0.2), objects=[vdb],
+                    media_mixing=mixing, **generator)
+    homogeneous = run(device, medium=dict(WIDE, sigma_a=0.04, sigma_b=1.0), **generator)
+    np.testing.assert_allclose(with_grid.log10, homogeneous.log10, rtol=0, atol=2e-5)
     with_grid = run(device, medium=dict(WIDE, sigma_a=0.0, sigma_b=0.2), objects=[vdb],
                     media_mixing=mixing, **base)
-    homogeneous = run(device, medium=dict(WIDE, sigma_a=0.04, sigma_b=1.0), **base)
-    np.testing.assert_allclose(with_grid.log10, homogeneous.log10, rtol=0, atol=2e-5)
     other = run(device, medium=dict(WIDE, sigma_a=0.04, sigma_b=1.0), **dict(base, seed=6))
     z = z_scores(with_grid, other)
     assert np.mean(np.abs(z)) < 1.5 and np.max(np.abs(z)) < 5.0

@@ -13,7 +13,7 @@ from tests.render.test_render import run, unit_weight_quadrature, value_and_se
 
 pytestmark = pytest.mark.opencl
 
-SCENE = dict(segments=6, paths_per_pixel=1 << 15, seed=5,
+SCENE = dict(segments=6, paths_per_pixel=1 << 15, seed=5, sampler="generator",
              emitter=dict(position=[0, 0, 0], direction=[0, 0, 1]),
              receiver=dict(center=[0, 0, 3], normal=[0, 0, 1], width=2, height=2, pixels=[3, 3],
                            integrate="irradiance"))

@@ -70,10 +70,10 @@ def test_pixel_layout_row_zero_is_the_top():
     np.testing.assert_allclose(ImagePlane(cfg.receiver).up, [0, 1, 0], atol=1e-12)
 
 
-@pytest.fixture(scope="module")
-def renderer(device):
+@pytest.fixture(scope="module", params=["generator", "guided"])
+def renderer(device, request):
     cfg = parse_render_config(dict(
-        segments=10, paths_per_pixel=64, seed=5,
+        segments=10, paths_per_pixel=64, seed=5, sampler=request.param,
         emitter=dict(position=[0.3, -0.2, 0.0], direction=[0.0, 0.6, 0.8]),
         receiver=dict(center=[0, 0, 6], normal=[0, 0, 1], width=3, height=3, pixels=[3, 3]),
         arclength=dict(max_factor=3.0, sampling="uniform")))
@@ -83,10 +83,14 @@ def renderer(device):
 @pytest.mark.opencl
 def test_kernel_s_min_and_samples(renderer):
     """The kernel's S_min for the directions it drew equals the brute-force boundary; S
-    lies in [S_min, 3 S_min]; directions are unit vectors in the receiving hemisphere."""
+    lies in [S_min, 3 S_min]; directions are unit vectors in the receiving hemisphere
+    (for every sample that counts: the guided sampler's closure may miss the range)."""
     plane, cfg = renderer.plane, renderer.config
     pixel = 7
     d = renderer.samples(pixel, 0, 64)
+    lit = np.isfinite(d["log_contribution"])
+    assert lit.mean() > 0.5
+    d = {k: v[lit] for k, v in d.items()}
     xr = plane.centre(pixel)
     xs, ws = np.array(cfg.emitter.position), np.array(cfg.emitter.direction)
     np.testing.assert_allclose(np.linalg.norm(d["omega"], axis=1), 1.0, atol=1e-5)
@@ -102,8 +106,8 @@ def test_kernel_s_min_and_samples(renderer):
 def test_cosine_directions_have_the_cosine_density(device):
     """Irradiance samples ω with density cos θ / π: cos²θ is uniform on [0, 1], so its
     mean is 1/2 and its variance 1/12 (here within 5 standard errors)."""
-    cfg = parse_render_config(dict(segments=6, receiver=dict(pixels=[1, 1], normal=[0.6, 0, 0.8],
-                                                             center=[6, 0, 8])))
+    cfg = parse_render_config(dict(segments=6, sampler="generator",
+                                   receiver=dict(pixels=[1, 1], normal=[0.6, 0, 0.8], center=[6, 0, 8])))
     r = Renderer(cfg, device)
     d = r.samples(0, 0, 20000)
     c2 = (d["omega"] @ r.plane.normal) ** 2

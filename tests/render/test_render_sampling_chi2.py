@@ -34,7 +34,7 @@ def draws(request, device):
     if precision == "double" and not device.has_double:
         pytest.skip("device has no double precision")
     cfg = parse_render_config(dict(
-        segments=5, seed=9, precision=precision,
+        segments=5, seed=9, precision=precision, sampler="generator",
         emitter=dict(position=[0.3, -0.2, 0.0], direction=[0.0, 0.6, 0.8]),
         receiver=dict(center=[6, 0, 8], normal=[0.6, 0, 0.8], pixels=[1, 1], integrate=integrate),
         arclength=dict(max_factor=MAX_FACTOR, sampling=sampling)))

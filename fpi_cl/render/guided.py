@@ -1,0 +1,75 @@
+"""The guided render sampler's host side (kernels/guided.clh, docs/method.md §6.8): its
+knobs, read from the kernel header so that the numpy mirror uses the very same numbers,
+and the per-scene constants the kernel takes as arguments."""
+from __future__ import annotations
+
+import functools
+import math
+import re
+from dataclasses import dataclass
+
+import numpy as np
+from scipy.special import gammaln
+
+from fpi_cl.device.opencl import KERNEL_DIR
+
+_DEFINE = re.compile(r"^#define GUIDE_(\w+) R\(([-+0-9.eE]+)\)", re.M)
+
+
+@functools.lru_cache(maxsize=1)
+def knobs() -> dict:
+    """{"DRIFT": 0.5, ...}: the GUIDE_* constants of guided.clh."""
+    text = (KERNEL_DIR / "guided.clh").read_text()
+    return {name: float(value) for name, value in _DEFINE.findall(text)}
+
+
+def natural_broad_share(lam: float, mu: float, eps: float) -> float:
+    """The share of the broad terms (k ≥ 1) in the mass of the FPI-RT kernel K_λ on the
+    sphere, Σ_k m_k with m_k = λ^k/k! (2π a_k)^{-3/2} · 2π a_k (1 − e^{−2/a_k}), a_k = ε² + kμ."""
+    if lam <= 0.0:
+        return 0.0
+    k = np.arange(int(lam + 15.0 * math.sqrt(lam + 1.0) + 40.0) + 1, dtype=float)
+    a = eps * eps + k * mu
+    log_m = (k * math.log(lam) - gammaln(k + 1.0) - 1.5 * np.log(2.0 * math.pi * a)
+             + np.log(2.0 * math.pi * a * -np.expm1(-2.0 / a)))
+    top = log_m.max()
+    w = np.exp(log_m - top)
+    return float(w[1:].sum() / w.sum())
+
+
+SHARE_TABLE_SIZE = 65
+
+
+@dataclass(frozen=True)
+class ShareTable:
+    """The broad share of K_λ at u = log(1 + λ) = i / scale, i = 0 … size − 1, as float32
+    (the kernel interpolates it linearly; the mirror reads the same numbers)."""
+    values: np.ndarray
+    scale: float
+
+    @property
+    def last(self) -> int:
+        return self.values.size - 1
+
+    def at(self, lam) -> np.ndarray:
+        """The kernel's broad_share_at lookup, in numpy."""
+        pos = np.clip(np.log1p(np.asarray(lam, float)) * self.scale, 0.0, float(self.last))
+        i = np.minimum(pos.astype(int), self.last - 1)
+        f = pos - i
+        a, b = self.values[i].astype(float), self.values[i + 1].astype(float)
+        return a + f * (b - a)
+
+
+def share_table(lambda_max: float, mu: float, eps: float) -> ShareTable:
+    top = math.log1p(max(lambda_max, 1e-6))
+    u = np.linspace(0.0, top, SHARE_TABLE_SIZE)
+    values = np.array([natural_broad_share(math.expm1(x), mu, eps) for x in u], np.float32)
+    return ShareTable(values, (SHARE_TABLE_SIZE - 1) / top)
+
+
+def scene_constants(config, lambda_max: float) -> dict:
+    """κ_0 = 1/ε², κ_1 = 1/(ε² + μ) and the broad-share table over [0, λ_max]."""
+    m = config.medium
+    eps2 = m.epsilon ** 2
+    return {"kappa0": 1.0 / eps2, "kappa1": 1.0 / (eps2 + m.mu),
+            "share": share_table(lambda_max, m.mu, m.epsilon)}
