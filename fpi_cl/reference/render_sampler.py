@@ -90,8 +90,10 @@ def defensive_uniform_share(kappa0: float) -> float:
 
 
 def broad_share_at(gf: GuideFrame, x):
+    """(broad share, λ) at the walk's point x."""
     _, sb = gf.sigma(gf.xs + gf.ds0 * x)
-    return gf.share.at(sb * gf.ds0 * gf.lambda_per_sigma_b)
+    lam = sb * gf.ds0 * gf.lambda_per_sigma_b
+    return gf.share.at(lam), lam
 
 
 def aim_direction(x, dhat, left):
@@ -110,34 +112,44 @@ class GuideStep:
     mean1: np.ndarray
     kappa0: np.ndarray
     kappa1: np.ndarray
+    kappa2: np.ndarray
     share0: np.ndarray
     share1: np.ndarray
+    share2: np.ndarray
 
 
 def guide_step(gf: GuideFrame, x, t, d, left: float) -> GuideStep:
     g = guided.knobs()
-    f = min(0.9, 3.0 * g["DRIFT"] / left)
-    eta = gf.kappa0 * f / (1.0 - f)
-    v0 = gf.kappa0 * t + eta * d
-    v1 = gf.kappa1 * t + min(g["AIM_CONC"], gf.kappa0) * d
-    k0, k1 = norm(v0), norm(v1)
     delta = 2.0 * np.arcsin(np.minimum(0.5 * norm(t - d), 1.0))
-    ratio = delta / (3.0 * math.sqrt(gf.eps2 * left))
-    want = g["BROAD_FLOOR"] * np.minimum(ratio * ratio, 1.0) / left
-    broad = np.minimum(np.maximum(broad_share_at(gf, x), want), g["BROAD_MAX"])
+    ratio2 = (delta / (3.0 * math.sqrt(gf.eps2 * left))) ** 2
+    f = min(0.9, 3.0 * g["DRIFT"] / left)
+    eta = gf.kappa0 * f / (1.0 - f) / (1.0 + g["TILT_FADE"] * ratio2)
+    aim = min(gf.kappa0, g["AIM_GAIN"] * 3.0 * gf.kappa0 / left)
+    v0 = gf.kappa0 * t + eta[:, None] * d
+    v1 = gf.kappa1 * t + aim * d
+    k0, k1 = norm(v0), norm(v1)
+    natural, lam = broad_share_at(gf, x)
+    want = g["BROAD_FLOOR"] * np.minimum(ratio2, 1.0) / left
+    broad = np.minimum(np.maximum(natural, want), g["BROAD_MAX"])
     kept = 1.0 - g["DEFENSIVE_NARROW"] - g["DEFENSIVE_BROAD"] - gf.uniform_share
-    return GuideStep(axis_of(v0, k0), axis_of(v1, k1), k0, k1, kept * (1.0 - broad), kept * broad)
+    with np.errstate(divide="ignore", invalid="ignore"):
+        mean_k = np.where(lam > 1e-6, lam / -np.expm1(-lam), 1.0)
+    k2 = 1.0 / (gf.eps2 + mean_k * (1.0 / gf.kappa1 - gf.eps2))
+    share2 = kept * g["BROAD_NATURAL"] * np.minimum(natural, broad)
+    return GuideStep(axis_of(v0, k0), axis_of(v1, k1), k0, k1, k2, kept * (1.0 - broad),
+                     kept * broad - share2, share2)
 
 
 def guide_step_sample(gf: GuideFrame, st: GuideStep, t, u_c, u_w, u_phi):
     g = guided.knobs()
     c0 = st.share0
     c1 = c0 + st.share1
-    c2 = c1 + g["DEFENSIVE_NARROW"]
-    c3 = c2 + g["DEFENSIVE_BROAD"]
-    k0, k1, k2, k3 = u_c <= c0, u_c <= c1, u_c <= c2, u_c <= c3
+    c2 = c1 + st.share2
+    c3 = c2 + g["DEFENSIVE_NARROW"]
+    c4 = c3 + g["DEFENSIVE_BROAD"]
+    k0, k1, k2, k3, k4 = u_c <= c0, u_c <= c1, u_c <= c2, u_c <= c3, u_c <= c4
     mean = np.where(k1[:, None], np.where(k0[:, None], st.mean0, st.mean1), t)
-    kappa = np.select([k0, k1, k2, k3], [st.kappa0, st.kappa1, gf.kappa0, gf.kappa1], 0.0)
+    kappa = np.select([k0, k1, k2, k3, k4], [st.kappa0, st.kappa1, st.kappa2, gf.kappa0, gf.kappa1], 0.0)
     return vmf_sample(mean, kappa, u_w, u_phi)
 
 
@@ -145,6 +157,7 @@ def guide_step_log_pdf(gf: GuideFrame, st: GuideStep, t, x):
     g = guided.knobs()
     p = (st.share0 * vmf_pdf(x, st.mean0, st.kappa0, vmf_norm(st.kappa0))
          + st.share1 * vmf_pdf(x, st.mean1, st.kappa1, vmf_norm(st.kappa1))
+         + st.share2 * vmf_pdf(x, t, st.kappa2, vmf_norm(st.kappa2))
          + g["DEFENSIVE_NARROW"] * vmf_pdf(x, t, gf.kappa0, vmf_norm(gf.kappa0))
          + g["DEFENSIVE_BROAD"] * vmf_pdf(x, t, gf.kappa1, vmf_norm(gf.kappa1))
          + gf.uniform_share * UNIFORM_SPHERE)
@@ -153,14 +166,20 @@ def guide_step_log_pdf(gf: GuideFrame, st: GuideStep, t, x):
 
 # --- the closure --------------------------------------------------------------------------
 
-def closure_u_sample(width, rate, u_c, u_v):
+def closure_uniform_share(kappa0: float) -> float:
+    g = guided.knobs()
+    back = math.exp(-kappa0)
+    return g["CLOSE_UNIFORM"] + g["DEFENSIVE_FLAT"] * back / (1.0 + back)
+
+
+def closure_u_sample(width, rate, uniform, u_c, u_v):
     trunc = -np.expm1(-rate * width)
-    u = np.where(u_c <= guided.knobs()["CLOSE_UNIFORM"], u_v * width, -np.log1p(-u_v * trunc) / rate)
+    u = np.where(u_c <= uniform, u_v * width, -np.log1p(-u_v * trunc) / rate)
     return np.clip(u, 0.0, width)
 
 
-def closure_u_log_pdf(u, width, rate):
-    w = guided.knobs()["CLOSE_UNIFORM"]
+def closure_u_log_pdf(u, width, rate, uniform):
+    w = uniform
     trunc = -np.expm1(-rate * width)
     return np.log(w / width + (1.0 - w) * rate * np.exp(-rate * u) / trunc)
 
@@ -315,8 +334,9 @@ def guided_render_sample(scene: Scene, xr, first: int, count: int, seed: int, pi
     width = np.where(ok, h - s_lo, 1.0)
     rate = np.maximum(h / gf.eps2, 1e-300)
     u_sc, u_sv, u_pc, u_pv = draws.next(), draws.next(), draws.next(), draws.next()
-    u = closure_u_sample(width, rate, u_sc, u_sv)
-    log_ps = closure_u_log_pdf(u, width, rate)
+    close_uniform = closure_uniform_share(gf.kappa0)
+    u = closure_u_sample(width, rate, close_uniform, u_sc, u_sv)
+    log_ps = closure_u_log_pdf(u, width, rate, close_uniform)
     s_c = h - u
     v = (s_c + p_par) / length
     ok &= v > 0.0
@@ -351,7 +371,10 @@ def guided_render_sample(scene: Scene, xr, first: int, count: int, seed: int, pi
     with np.errstate(divide="ignore", invalid="ignore"):
         lc = (sink.log_weight - log_q - log_ps - log_pp + np.log(v) + math.log(m) - math.log(length)
               - np.log(rn) + log_dir)
-    return {"omega": omega, "s": m * ds, "s_min": s_min, "log_contribution": np.where(ok, lc, -np.inf)}
+    return {"omega": omega, "s": m * ds, "s_min": s_min, "log_contribution": np.where(ok, lc, -np.inf),
+            # the factors, for studies of where a pixel's variance comes from
+            "log_weight": sink.log_weight, "log_q": log_q, "log_p_s": log_ps, "log_p_psi": log_pp,
+            "log_jacobian": np.log(v) + math.log(m) - math.log(length) - np.log(rn)}
 
 
 # --- summaries ----------------------------------------------------------------------------

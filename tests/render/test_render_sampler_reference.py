@@ -35,7 +35,7 @@ def step_draws(n=60_000, eps=0.3, sigma_b=0.5, left=6.0):
     gf = rs.GuideFrame(AXIS, 5.0, 1.0 / eps ** 2, 1.0 / (eps ** 2 + 1.0), eps ** 2, np.zeros(3), 0.6,
                        1.4, sigma, rs.guided.share_table(2.0, 1.0, eps))
     d1 = np.array([math.sin(0.87), 0.0, math.cos(0.87)])
-    assert 0.05 < float(rs.broad_share_at(gf, np.zeros((1, 3)))[0]) < 0.9
+    assert 0.05 < float(rs.broad_share_at(gf, np.zeros((1, 3)))[0][0]) < 0.9
 
     def step(m):
         return rs.guide_step(gf, np.tile(2.0 * AXIS, (m, 1)), np.tile(AXIS, (m, 1)),
@@ -62,12 +62,12 @@ def test_walk_step_draws_follow_its_mixture_density():
 
 def test_closure_u_draws_follow_their_density():
     rng = np.random.default_rng(4)
-    n, width, rate = 80_000, 1.7, 9.0
-    u = rs.closure_u_sample(np.full(n, width), np.full(n, rate), rng.random(n), rng.random(n))
-    pdf = lambda x: np.exp(rs.closure_u_log_pdf(x[:, 0], width, rate))     # noqa: E731
+    n, width, rate, share = 80_000, 1.7, 9.0, 0.15
+    u = rs.closure_u_sample(np.full(n, width), np.full(n, rate), share, rng.random(n), rng.random(n))
+    pdf = lambda x: np.exp(rs.closure_u_log_pdf(x[:, 0], width, rate, share))     # noqa: E731
     edges = [np.concatenate([np.linspace(0.0, 0.5, 26), np.linspace(0.55, width, 12)])]
     assert_chi2(u[:, None], edges, pdf)
-    assert_rejects(u[:, None], edges, lambda x: np.exp(rs.closure_u_log_pdf(x[:, 0], width, 1.2 * rate)))
+    assert_rejects(u[:, None], edges, lambda x: np.exp(rs.closure_u_log_pdf(x[:, 0], width, 1.2 * rate, share)))
 
 
 @pytest.mark.parametrize("kappa", [178.0, 3.0])
@@ -86,7 +86,7 @@ def test_closure_psi_draws_follow_their_density(kappa):
 
 def test_the_mirror_reads_the_kernels_knobs():
     k = rs.guided.knobs()
-    assert {"DRIFT", "AIM_CONC", "BROAD_FLOOR", "DEFENSIVE_UNIFORM", "CLOSE_UNIFORM", "PSI_BROAD"} <= set(k)
+    assert {"DRIFT", "AIM_GAIN", "BROAD_FLOOR", "DEFENSIVE_UNIFORM", "CLOSE_UNIFORM", "PSI_BROAD"} <= set(k)
     assert 0.0 < k["DEFENSIVE_NARROW"] + k["DEFENSIVE_BROAD"] + k["DEFENSIVE_UNIFORM"] < 1.0
 
 
