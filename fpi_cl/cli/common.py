@@ -157,6 +157,14 @@ def seed_option(source: str = "config"):
                         help=f"Random seed (overrides the {source}).")
 
 
+def set_option(f):
+    """`--set KEY.SUB=VALUE` (repeatable): a config key set from the command line, its
+    value read as YAML; applied to every config before it is checked."""
+    return click.option("--set", "settings", multiple=True, metavar="KEY=VALUE",
+                        help="Set a config key (dotted for nested keys, value as YAML), e.g. "
+                             "--set receiver.pixels=[128,128]; repeatable.")(f)
+
+
 def out_dir_option(default: str, help: str, file_okay: bool = True):
     """`--out DIR`: the folder a command writes its files to (made if missing)."""
     kind = {} if file_okay else {"type": click.Path(file_okay=False)}

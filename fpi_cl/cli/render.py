@@ -8,7 +8,7 @@ import click
 
 from fpi_cl.config.solve import MAX_PATHS
 from fpi_cl.cli.common import (EXIT_INTERRUPTED, Count, LazyProgress, device_option,
-                               out_dir_option, seed_option)
+                               out_dir_option, seed_option, set_option)
 from fpi_cl.errors import UserError
 
 
@@ -40,8 +40,9 @@ def _grid_name(ctx, param, value):
 @click.option("--time-limit", type=float, callback=_positive_float, metavar="SECONDS",
               help="Stop each render after the pass that would end past this many seconds "
                    "(at least one pass) and write the passes done.")
+@set_option
 @click.pass_context
-def render_command(ctx, configs, device_spec, out_dir, paths_per_pixel, seed, time_limit):
+def render_command(ctx, configs, device_spec, out_dir, paths_per_pixel, seed, time_limit, settings):
     """Render the scenes of the YAML CONFIGs: a beam emitter, an image-plane receiver and
     volumes (spheres, OpenVDB grids). Every config is checked before the first render
     starts. Samples are added to every pixel in passes: Ctrl-C keeps the renders that
@@ -52,7 +53,7 @@ def render_command(ctx, configs, device_spec, out_dir, paths_per_pixel, seed, ti
 
     from fpi_cl.render.renderer import check_device_memory, prepare_scene, render_scene
 
-    scenes = [prepare_scene(path, paths_per_pixel, seed) for path in configs]
+    scenes = [prepare_scene(path, paths_per_pixel, seed, settings) for path in configs]
     names = {}
     for sc in scenes:
         other = names.setdefault(sc.config.output.name, sc.source)

@@ -15,6 +15,7 @@ from typing import Annotated, Literal, Optional, Union
 import numpy as np
 from pydantic import Field, ValidationError, field_validator, model_validator
 
+from fpi_cl.config.yaml_input import apply_settings
 from fpi_cl.config.solve import (MAX_COORDINATE, MAX_PATHS, MAX_SEGMENTS, MAX_WORK_GROUP, Medium, Strict, _format_error, _integer, _power_of_two, _unit, _vector, read_yaml,
                      validate_config)
 
@@ -208,9 +209,10 @@ def parse_render_config(data, source: str = "config") -> RenderConfig:
     return validate_config(RenderConfig, data, source, format_render_error)
 
 
-def load_render_config(path) -> RenderConfig:
-    """The config with its output name defaulting to the file's stem."""
-    data = read_yaml(path)
+def load_render_config(path, settings=()) -> RenderConfig:
+    """The config with its output name defaulting to the file's stem, and the `--set`
+    KEY=VALUE settings applied."""
+    data = apply_settings(read_yaml(path), settings, str(path))
     if isinstance(data, dict) and "output" not in data:
         data = {**data, "output": {"name": Path(path).stem}}
     return parse_render_config(data, str(path))

@@ -168,3 +168,42 @@ def read_yaml(path):
     except (OSError, ValueError) as err:      # a NUL or an over-long name in the path itself
         raise UserError(f"{_quote(str(path))}: cannot read ({err.__class__.__name__})") from None
     return load_yaml_text(text, str(path))
+
+
+MAX_SETTINGS = 100
+
+
+def parse_setting(text: str) -> tuple[list[str], object]:
+    """`KEY.SUB=VALUE` of a `--set` option: the key path and the value, read as YAML
+    (`--set receiver.pixels=[128,128]`, `--set sampler=generator`)."""
+    source = f"--set {text}"
+    key, sep, value = text.partition("=")
+    path = key.strip().split(".")
+    if not sep or not all(p and p.replace("_", "").isalnum() for p in path):
+        raise UserError(f"{_quote(source)}: must be KEY=VALUE or KEY.SUB=VALUE (keys as in the config)")
+    return path, load_yaml_text(value, source)
+
+
+def apply_settings(data, settings, source: str):
+    """`data` (a config's YAML document) with each `--set` applied: nested keys are made as
+    needed; setting a key inside a non-mapping is an error naming it."""
+    if not settings:
+        return data
+    if len(settings) > MAX_SETTINGS:
+        raise UserError(f"--set: at most {MAX_SETTINGS} settings")
+    out = dict(data) if isinstance(data, dict) else {}
+    if data is not None and not isinstance(data, dict):
+        raise UserError(f"{source}: the config must be a mapping of keys to use --set")
+    for text in settings:
+        path, value = parse_setting(text)
+        node = out
+        for i, key in enumerate(path[:-1]):
+            child = node.get(key)
+            if child is None:
+                child = {}
+            elif not isinstance(child, dict):
+                raise UserError(f"--set {text}: {'.'.join(path[:i + 1])} is not a mapping in {source}")
+            node[key] = child = dict(child)
+            node = child
+        node[path[-1]] = value
+    return out

@@ -22,6 +22,7 @@ from typing import Callable, Optional
 import numpy as np
 
 from fpi_cl.config.scene import ImagePlane, RenderConfig, arclength_bound, load_render_config, parse_render_config
+from fpi_cl.config.yaml_input import apply_settings
 from fpi_cl.device.host import KernelHost, first_launch_items, reduce_rows
 from fpi_cl.errors import Interrupted, UserError
 from fpi_cl.model import records as logsum
@@ -416,8 +417,8 @@ class PreparedScene:
 
 
 def prepare_scene(config, paths_per_pixel: Optional[int] = None,
-                  seed: Optional[int] = None) -> PreparedScene:
-    cfg, base, source = as_render_config(config)
+                  seed: Optional[int] = None, settings=()) -> PreparedScene:
+    cfg, base, source = as_render_config(config, settings)
     updates = {k: v for k, v in (("paths_per_pixel", paths_per_pixel), ("seed", seed)) if v is not None}
     if updates:
         cfg = parse_render_config({**cfg.model_dump(exclude_none=True), **updates}, source or "config")
@@ -457,12 +458,17 @@ def render_scene(scene: PreparedScene, device, out_dir,
     return files, summary_line(result), result
 
 
-def as_render_config(config) -> tuple[RenderConfig, Path, Optional[str]]:
+def as_render_config(config, settings=()) -> tuple[RenderConfig, Path, Optional[str]]:
+    """(config, the folder its file names are relative to, its file); `settings` are
+    `--set` KEY=VALUE strings applied to a file's or a dict's keys."""
     if isinstance(config, RenderConfig):
+        if settings:
+            config = parse_render_config(apply_settings(config.model_dump(exclude_none=True),
+                                                        settings, "config"))
         return config, Path("."), None
     if isinstance(config, dict):
-        return parse_render_config(config), Path("."), None
-    return load_render_config(config), Path(config).resolve().parent, str(config)
+        return parse_render_config(apply_settings(config, settings, "config")), Path("."), None
+    return load_render_config(config, settings), Path(config).resolve().parent, str(config)
 
 
 def render(config, device=None, out: Optional[str] = None,

@@ -121,6 +121,32 @@ def test_every_config_is_checked_before_rendering(tmp_path):
 
 
 @pytest.mark.opencl
+def test_set_overrides_config_keys(tmp_path):
+    """--set KEY.SUB=VALUE (repeatable) sets keys of every config before it is checked;
+    the sidecar has the resolved config and the sampler it used."""
+    path = write_scene(tmp_path)
+    out = tmp_path / "out"
+    result = invoke("render", path, "--out", out, "--set", "receiver.pixels=[2, 4]",
+                    "--set", "sampler=generator", "--set", "medium.epsilon=0.5")
+    assert result.exit_code == 0, (result.output, result.stderr)
+    side = json.loads((out / "scene.json").read_text())
+    assert side["config"]["receiver"]["pixels"] == [2, 4] and side["sampler"] == "generator"
+    assert side["config"]["receiver"]["width"] == 3 and side["config"]["medium"]["epsilon"] == 0.5
+    assert read_exr(out / "scene.exr", "log10")[0].shape == (4, 2)
+
+
+@pytest.mark.parametrize("setting, names", [
+    ("sampler", ["--set sampler", "KEY=VALUE"]),
+    ("receiver.pixels.x=3", ["receiver.pixels", "not a mapping"]),
+    ("sampler=fast", ["sampler", "guided"]),
+    ("segments=[1", ["--set segments=[1", "invalid YAML"]),
+    ("a..b=1", ["KEY=VALUE"]),
+])
+def test_bad_settings(tmp_path, setting, names):
+    out = tmp_path / "out"
+    assert_bad(invoke("render", write_scene(tmp_path), "--out", out, "--set", setting), *names, out=out)
+
+
 def test_render_writes_images_and_sidecar(tmp_path):
     path = write_scene(tmp_path)
     out = tmp_path / "out"
