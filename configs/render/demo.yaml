@@ -1,8 +1,9 @@
 # The default scene of `make demo`: the beam through a volume sphere of radius 3
 # (sigma_b = 0.5) with the image plane through its centre, as in sphere_r3.yaml but with
-# 10-segment paths and fewer samples, so that it renders in seconds on a 2-core CPU.
+# 10-segment paths, 64 x 64 pixels and 4000 samples each, so that it renders in about 20
+# seconds on a 2-core CPU.
 segments: 10
-paths_per_pixel: 16000
+paths_per_pixel: 4000
 seed: 1
 precision: float
 emitter:  {position: [0, 0, 0], direction: [0, 0, 1]}
@@ -12,7 +13,7 @@ receiver:
   up: [0, 1, 0]
   width: 12.0
   height: 12.0
-  pixels: [33, 33]         # [columns, rows]; row 0 is the +up edge
+  pixels: [64, 64]         # [columns, rows]; row 0 is the +up edge
   integrate: irradiance
 arclength: {max_factor: 4.0, sampling: log}
 medium: {sigma_a: 0.04, sigma_b: 0.1, mu: 1.0, epsilon: 0.075}

@@ -139,6 +139,9 @@ class RenderConfig(Strict):
     # the emitter towards the pixel and closed on it with S and ω as free variables; or
     # `generator`, ω and S first, then a path from the split generator (§6.3).
     sampler: Literal["guided", "generator"] = "guided"
+    # The joint weight (docs/method.md §3), with the local σ_b of the media: `fpi-rt`, or
+    # `fpi-sw`, exp(−α (1 − T·T')) with α = 1/(σ_b μ Δs) (ε is then unused).
+    weight: Literal["fpi-rt", "fpi-sw"] = "fpi-rt"
     # The path generator's split proposal, as for solves (docs/method.md §2); `generator` only.
     midpoint: Literal["bridge", "uniform", "dissertation"] = "bridge"
     emitter: Emitter = Emitter()
@@ -165,6 +168,9 @@ class RenderConfig(Strict):
         if self.midpoint == "dissertation":
             raise ValueError("midpoint: 'dissertation' has no known density, so a render (an "
                              "integral over paths) cannot use it; use bridge or uniform")
+        if self.weight == "fpi-sw" and self.medium.sigma_b <= 0.0:
+            raise ValueError("medium.sigma_b: must be > 0 for weight: fpi-sw (α = 1/(σ_b μ Δs); "
+                             "objects may still have σ_b = 0, where only straight joints count)")
         r, e = self.receiver, self.emitter
         up, n = np.array(r.up), np.array(r.normal)
         if np.linalg.norm(up - np.dot(up, n) * n) < 1e-6 * np.linalg.norm(up):

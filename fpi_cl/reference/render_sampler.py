@@ -239,6 +239,8 @@ class Scene:
     share: guided.ShareTable
     irradiance: bool = True
     unit_weight: bool = False
+    weight: str = "fpi-rt"
+    background_sigma_b: float = 0.0
 
     @classmethod
     def from_config(cls, config, lambda_max: float, media=None, unit_weight: bool = False) -> "Scene":
@@ -256,7 +258,7 @@ class Scene:
                    np.asarray(config.emitter.direction, float), n / np.linalg.norm(n),
                    config.arclength.max_factor - 1.0, m.mu, m.epsilon, sigma,
                    share, config.receiver.integrate == "irradiance",
-                   unit_weight)
+                   unit_weight, config.weight, m.sigma_b)
 
 
 class RenderSink:
@@ -274,8 +276,12 @@ class RenderSink:
             return
         sa, sb = self.scene.sigma(self.pos)
         turn = nxt - self.prev
-        self.log_weight += (log_joint_weight(dot(turn, turn), sb * self.lambda_per_sigma,
-                                             self.scene.mu, self.scene.eps) - (sa + sb) * self.ds)
+        t = dot(turn, turn)
+        if self.scene.weight == "fpi-sw":      # −α t/2, α = 1/(σ_b μ Δs)
+            joint = -t / (2.0 * np.maximum(sb, 1e-300) * self.scene.mu * self.ds)
+        else:
+            joint = log_joint_weight(t, sb * self.lambda_per_sigma, self.scene.mu, self.scene.eps)
+        self.log_weight += joint - (sa + sb) * self.ds
 
     def step(self, nxt):
         self.weigh_point(nxt)
@@ -317,9 +323,11 @@ def guided_render_sample(scene: Scene, xr, first: int, count: int, seed: int, pi
     xr = np.asarray(xr, float)
     dvec = xr - scene.xs
     length = float(np.linalg.norm(dvec))
-    gf = GuideFrame(dvec / length, length, 1.0 / scene.eps ** 2, 1.0 / (scene.eps ** 2 + scene.mu),
-                    scene.eps ** 2, scene.xs, length / (m - 2.0), phase_norm(scene.mu), scene.sigma,
-                    scene.share)
+    eps2 = scene.eps ** 2
+    if scene.weight == "fpi-sw":            # the walk's narrow term is vMF(α) at the background
+        eps2 = scene.background_sigma_b * scene.mu * length / (m - 2.0)
+    gf = GuideFrame(dvec / length, length, 1.0 / eps2, 1.0 / (eps2 + scene.mu), eps2, scene.xs,
+                    length / (m - 2.0), phase_norm(scene.mu), scene.sigma, scene.share)
     p, t_last, log_q = guided_walk(DrawStream(idx, seed, pixel, precision), gf, scene.ws, count, m, None)
     draws = DrawStream(idx, seed, pixel, precision)
     for _ in range(3 * (m - 3)):           # the closure's uniforms follow the walk's

@@ -68,8 +68,11 @@ def share_table(lambda_max: float, mu: float, eps: float) -> ShareTable:
 
 
 def scene_constants(config, lambda_max: float) -> dict:
-    """κ_0 = 1/ε², κ_1 = 1/(ε² + μ) and the broad-share table over [0, λ_max]."""
+    """κ_0 = 1/ε², κ_1 = 1/(ε² + μ) and the broad-share table over [0, λ_max]. For FPI-SW
+    the kernel sets κ_0 = α per pixel and the table is 0 (no broad terms)."""
     m = config.medium
     eps2 = m.epsilon ** 2
-    return {"kappa0": 1.0 / eps2, "kappa1": 1.0 / (eps2 + m.mu),
-            "share": share_table(lambda_max, m.mu, m.epsilon)}
+    table = share_table(lambda_max, m.mu, m.epsilon)
+    if getattr(config, "weight", "fpi-rt") == "fpi-sw":
+        table = ShareTable(np.zeros_like(table.values), table.scale)
+    return {"kappa0": 1.0 / eps2, "kappa1": 1.0 / (eps2 + m.mu), "share": table}

@@ -182,11 +182,12 @@ class Renderer:
         self.lambda_max = plan.lambda_max
         self.weights = {**fit.summary(), "ds_max": plan.ds_max, "mu": m.mu, "epsilon": m.epsilon}
         self.guide = guided.scene_constants(self.config, plan.lambda_max)
+        self.weights["model"] = self.config.weight
 
     def defines(self) -> dict:
         c = self.config
         d = generator_defines(c.segments, c.precision, c.midpoint, self.lanes)
-        d.update(FPI_SEGMENTS=c.segments, FPI_WEIGHT=WEIGHT_CODES["fpi-rt"],
+        d.update(FPI_SEGMENTS=c.segments, FPI_WEIGHT=WEIGHT_CODES[c.weight],
                  FPI_COSINE=int(c.receiver.integrate == "irradiance"),
                  FPI_UNIT_WEIGHT=int(self.unit_weight),
                  FPI_ARCLENGTH_LOG=int(c.arclength.sampling == "log"),
@@ -209,8 +210,10 @@ class Renderer:
 
     def weight_args(self) -> dict:
         us, ts, ul, tl = self.weight_shape
+        # FPI-SW: joint_log_weight_at takes N_p/(2μ) as its α (weights.clh).
+        sw = self.phase_norm / (2.0 * self.config.medium.mu) if self.config.weight == "fpi-sw" else 0.0
         return self.host.weight_args(self._buffers["weights"], us, ts, ul, tl, self.table.c0,
-                                     self.table.inv_2eps2)
+                                     self.table.inv_2eps2, sw)
 
     def plane_args(self) -> dict:
         p = self.plane
@@ -222,7 +225,8 @@ class Renderer:
         return {"emitter4": c.emitter.position, "emitter_dir4": c.emitter.direction,
                 "normal4": self.plane.normal, "span_factor": c.arclength.max_factor - 1.0,
                 "phase_norm": self.phase_norm, "guide_kappa0": self.guide["kappa0"],
-                "guide_kappa1": self.guide["kappa1"], "guide_share": self._buffers["share"],
+                "guide_kappa1": self.guide["kappa1"], "guide_mu": c.medium.mu,
+                "guide_share": self._buffers["share"],
                 "guide_share_scale": self.guide["share"].scale,
                 "guide_share_last": self.guide["share"].last}
 
@@ -242,6 +246,13 @@ class Renderer:
         lam, t = (np.asarray(a, self.real).astype(np.float64) for a in (lam, t))
         lam_g, t_g = (a.ravel() for a in np.meshgrid(lam, t, indexing="ij"))
         got = self.joint_weights(lam_g, t_g)
+        if self.config.weight == "fpi-sw":
+            # −α t/2 with α = N_p/(μ λ); relative error, the exponent is unbounded as λ → 0
+            lam_safe = np.maximum(lam_g, np.finfo(self.real).tiny)
+            exact = -t_g * self.phase_norm / (2.0 * m.mu * lam_safe)
+            err = np.abs(got - exact) / np.maximum(1.0, np.abs(exact))
+            self.weights["max_error_all"] = float(err.max())
+            return float(err.max())
         exact = np.concatenate([log_joint_series(np.sqrt(t), float(l), m.mu, m.epsilon) for l in lam])
         # Float holds log K to |log K| 2^-24: 1e-5 is resolvable where |log K| <= 64 (below
         # e^-64 a joint's weight is nil beside any straight path's anyway).

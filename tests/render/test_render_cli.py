@@ -147,6 +147,13 @@ def test_bad_settings(tmp_path, setting, names):
     assert_bad(invoke("render", write_scene(tmp_path), "--out", out, "--set", setting), *names, out=out)
 
 
+def test_fpi_sw_needs_a_scattering_background(tmp_path):
+    out = tmp_path / "out"
+    result = invoke("render", write_scene(tmp_path, {"weight": "fpi-sw", "medium": {"sigma_b": 0.0}}),
+                    "--out", out)
+    assert_bad(result, "medium.sigma_b", "fpi-sw", out=out)
+
+
 def test_render_writes_images_and_sidecar(tmp_path):
     path = write_scene(tmp_path)
     out = tmp_path / "out"

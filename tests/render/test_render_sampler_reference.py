@@ -101,8 +101,9 @@ SPHERE = [dict(type="sphere", center=[0.4, 0.0, 3.0], radius=1.5, sigma_a=0.2, s
 
 @pytest.mark.opencl
 @pytest.mark.parametrize("extra", [{}, {"objects": SPHERE},
-                                   {"receiver": dict(MIRROR_SCENE["receiver"], integrate="average")}],
-                         ids=["homogeneous", "sphere", "average"])
+                                   {"receiver": dict(MIRROR_SCENE["receiver"], integrate="average")},
+                                   {"weight": "fpi-sw"}, {"weight": "fpi-sw", "objects": SPHERE}],
+                         ids=["homogeneous", "sphere", "average", "fpi-sw", "fpi-sw-sphere"])
 def test_kernel_samples_equal_the_mirror(device, extra):
     cfg = parse_render_config({**MIRROR_SCENE, **extra})
     renderer = Renderer(cfg, device)
@@ -124,10 +125,11 @@ def test_kernel_samples_equal_the_mirror(device, extra):
 # --- against the split generator where that is reliable -------------------------------------
 
 @pytest.mark.opencl
-@pytest.mark.parametrize("segments", [6, 10])
-def test_fpi_rt_equals_the_generator_where_that_is_reliable(device, segments):
-    """ε = 1, σ_b = 1: the split generator has ESS in the thousands here, so it is a reference."""
-    keys = dict(segments=segments, paths_per_pixel=1 << 15, seed=3,
+@pytest.mark.parametrize("segments, weight", [(6, "fpi-rt"), (10, "fpi-rt"), (8, "fpi-sw")])
+def test_guided_equals_the_generator_where_that_is_reliable(device, segments, weight):
+    """ε = 1, σ_b = 1 (FPI-SW: α = 1/(σ_b μ Δs) ≈ 1): wide joints, where the split generator
+    has ESS in the thousands, so it is a reference."""
+    keys = dict(segments=segments, paths_per_pixel=1 << 15, seed=3, weight=weight,
                 medium=dict(sigma_a=0.04, sigma_b=1.0, mu=1.0, epsilon=1.0),
                 emitter=dict(position=[0, 0, 0], direction=[0, 0, 1]),
                 receiver=dict(center=[0, 0, 3], normal=[0, 0, 1], width=3, height=3, pixels=[3, 3]),
