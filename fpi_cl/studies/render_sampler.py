@@ -43,12 +43,39 @@ def render_pixel(device, keys: dict):
             res.seconds["render"])
 
 
+def on_axis_pixel_quadrature(solver, segments: int, distance: float, theta, w_theta, n_u: int,
+                             u_min: float, max_factor: float, paths: int, seed: int = 7):
+    """(E, variance) of the pixel on the axis of a beam along +z from the origin, the plane
+    `distance` away: E = 2π ∫ sin θ cos θ ∫ G(S, θ) dS dθ on the θ nodes given and n_u
+    Gauss–Legendre nodes in log u over [u_min, 1] (S = S_min (1 + (max_factor − 1) u)),
+    with G and its standard error from `solver.run` at each node."""
+    from numpy.polynomial.legendre import leggauss
+    from fpi_cl.config.scene import arclength_min
+    from fpi_cl.model.geometry import BoundaryCondition
+    gu, wu = leggauss(n_u)
+    log_lo = math.log(u_min)
+    u = np.exp((gu + 1) / 2 * -log_lo + log_lo)
+    w_u = wu / 2 * -log_lo * u
+    total, var = 0.0, 0.0
+    for a, wa in zip(theta, w_theta):
+        wr = (math.sin(a), 0.0, math.cos(a))
+        s_min = float(arclength_min([0, 0, 0], [0, 0, 1], [0, 0, distance], wr, segments))
+        span = (max_factor - 1.0) * s_min
+        for b, wb in zip(u, w_u):
+            bc = BoundaryCondition(s_min + b * span, segments, (0.0, 0.0, 0.0), (0.0, 0.0, 1.0),
+                                   (0.0, 0.0, distance), wr)
+            r = solver.run(bc, paths, seed)
+            g = 10.0 ** r.log10 if r.log10 is not None else 0.0
+            f = 2 * math.pi * math.sin(a) * math.cos(a) * span * wa * wb
+            total += f * g
+            var += (f * g * (r.rel_stderr or 0.0)) ** 2
+    return total, var
+
+
 def smc_reference(device, segments: int, n_theta: int = 6, n_u: int = 12, paths: int = 4096):
     """(E, standard error) of the on-axis pixel from SMC solves on a (θ, log u) grid."""
     from numpy.polynomial.legendre import leggauss
-    from fpi_cl.config.scene import arclength_min
     from fpi_cl.config.solve import parse_solve_config
-    from fpi_cl.model.geometry import BoundaryCondition
     from fpi_cl.solvers.smc import SmcSolver
     solver = SmcSolver(parse_solve_config(dict(segments=segments, solver="smc", medium=MEDIUM,
                                                 arclength=2.0 * DISTANCE)), device)
@@ -57,23 +84,8 @@ def smc_reference(device, segments: int, n_theta: int = 6, n_u: int = 12, paths:
     edges = np.radians([0.0, 3.0, 12.0, 40.0, 90.0])
     theta = np.concatenate([lo + (gt + 1) * (hi - lo) / 2 for lo, hi in zip(edges, edges[1:])])
     w_theta = np.concatenate([wt * (hi - lo) / 2 for lo, hi in zip(edges, edges[1:])])
-    gu, wu = leggauss(n_u)
-    log_lo = math.log(1e-7)
-    u = np.exp((gu + 1) / 2 * -log_lo + log_lo)
-    w_u = wu / 2 * -log_lo * u
-    total, var = 0.0, 0.0
-    for a, wa in zip(theta, w_theta):
-        wr = (math.sin(a), 0.0, math.cos(a))
-        s_min = float(arclength_min([0, 0, 0], [0, 0, 1], [0, 0, DISTANCE], wr, segments))
-        span = (MAX_FACTOR - 1.0) * s_min
-        for b, wb in zip(u, w_u):
-            bc = BoundaryCondition(s_min + b * span, segments, (0.0, 0.0, 0.0), (0.0, 0.0, 1.0),
-                                   (0.0, 0.0, DISTANCE), wr)
-            r = solver.run(bc, paths, 7)
-            g = 10.0 ** r.log10 if r.log10 is not None else 0.0
-            f = 2 * math.pi * math.sin(a) * math.cos(a) * span * wa * wb
-            total += f * g
-            var += (f * g * (r.rel_stderr or 0.0)) ** 2
+    total, var = on_axis_pixel_quadrature(solver, segments, DISTANCE, theta, w_theta, n_u, 1e-7,
+                                          MAX_FACTOR, paths)
     return total, math.sqrt(var)
 
 

@@ -23,10 +23,10 @@ from numpy.polynomial.legendre import leggauss
 
 from fpi_cl.model import records as logsum
 from fpi_cl.config.solve import parse_solve_config
-from fpi_cl.model.geometry import BoundaryCondition
 from fpi_cl.render.renderer import Renderer
-from fpi_cl.config.scene import ImagePlane, arclength_min, arclength_roots, parse_render_config
+from fpi_cl.config.scene import ImagePlane, arclength_roots, parse_render_config
 from fpi_cl.solvers.generation import GenerationSolver
+from fpi_cl.studies.render_sampler import on_axis_pixel_quadrature
 
 pyopenvdb = pytest.importorskip("pyopenvdb")
 
@@ -130,23 +130,7 @@ def test_homogeneous_pixel_equals_solve_quadrature(device):
                                                       arclength=5.0)), device)
     gt, wt = leggauss(10)
     theta, w_theta = (gt + 1) * np.pi / 4, wt * np.pi / 4
-    gu, wu = leggauss(16)
-    log_lo = math.log(1e-6)
-    u = np.exp((gu + 1) / 2 * -log_lo + log_lo)
-    w_u = wu / 2 * -log_lo * u
-    total, var = 0.0, 0.0
-    for a, wa in zip(theta, w_theta):
-        wr = (math.sin(a), 0.0, math.cos(a))
-        s_min = float(arclength_min([0, 0, 0], [0, 0, 1], [0, 0, d], wr, m))
-        span = 3.0 * s_min
-        for b, wb in zip(u, w_u):
-            bc = BoundaryCondition(s_min + b * span, m, (0.0, 0.0, 0.0), (0.0, 0.0, 1.0),
-                                   (0.0, 0.0, d), wr)
-            r = solver.run(bc, 20000, 7)
-            g = 10.0 ** r.log10 if r.log10 is not None else 0.0
-            f = 2 * math.pi * math.sin(a) * math.cos(a) * span * wa * wb
-            total += f * g
-            var += (f * g * (r.rel_stderr or 0.0)) ** 2
+    total, var = on_axis_pixel_quadrature(solver, m, d, theta, w_theta, 16, 1e-6, 4.0, 20000)
     tol = 4.0 * math.sqrt(se ** 2 + var + (0.01 * total) ** 2)
     assert abs(value - total) < tol, f"render {value:.5g} ± {se:.2g} vs solve quadrature {total:.5g}"
 
