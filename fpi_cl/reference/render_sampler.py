@@ -17,11 +17,11 @@ from dataclasses import dataclass
 from typing import Callable, Optional
 
 import numpy as np
-from scipy.special import gammaln, logsumexp
+from scipy.special import logsumexp
 
 from fpi_cl.config.scene import arclength_roots
 from fpi_cl.model.frame import axis_of, dot, frame_basis
-from fpi_cl.model.weights import phase_norm
+from fpi_cl.model.weights import log_term_coefficients, phase_norm, series_window
 from fpi_cl.reference.philox import DrawStream
 from fpi_cl.render import guided
 
@@ -216,13 +216,11 @@ def log_joint_weight(t, lam, mu, eps):
     λ and t arrays of one shape)."""
     t = np.asarray(t, float)
     lam = np.broadcast_to(np.asarray(lam, float), t.shape)
-    top = float(lam.max()) if lam.size else 0.0
-    k = np.arange(int(top + 15.0 * math.sqrt(top + 1.0) + 40.0) + 1, dtype=float)
-    a = eps * eps + k * mu
+    k = series_window(float(lam.max()) if lam.size else 0.0)
+    coef, a = log_term_coefficients(k, None, mu, eps)        # λ^k per element, below
     with np.errstate(divide="ignore", invalid="ignore"):
         kl = np.where(k > 0, k * np.log(lam[..., None]), 0.0)
-    terms = kl - gammaln(k + 1.0) - 1.5 * np.log(2.0 * math.pi * a) - t[..., None] / (2.0 * a)
-    return logsumexp(terms, axis=-1)
+    return logsumexp(kl + coef - t[..., None] / (2.0 * a), axis=-1)
 
 
 @dataclass
@@ -328,10 +326,8 @@ def guided_render_sample(scene: Scene, xr, first: int, count: int, seed: int, pi
         eps2 = scene.background_sigma_b * scene.mu * length / (m - 2.0)
     gf = GuideFrame(dvec / length, length, 1.0 / eps2, 1.0 / (eps2 + scene.mu), eps2, scene.xs,
                     length / (m - 2.0), phase_norm(scene.mu), scene.sigma, scene.share)
-    p, t_last, log_q = guided_walk(DrawStream(idx, seed, pixel, precision), gf, scene.ws, count, m, None)
     draws = DrawStream(idx, seed, pixel, precision)
-    for _ in range(3 * (m - 3)):           # the closure's uniforms follow the walk's
-        draws.next()
+    p, t_last, log_q = guided_walk(draws, gf, scene.ws, count, m, None)   # then the closure's
 
     p_par = p @ gf.dhat
     p_perp = p - p_par[:, None] * gf.dhat

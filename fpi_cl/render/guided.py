@@ -9,9 +9,9 @@ import re
 from dataclasses import dataclass
 
 import numpy as np
-from scipy.special import gammaln
 
 from fpi_cl.device.opencl import KERNEL_DIR
+from fpi_cl.model.weights import log_term_coefficients, series_window
 
 _DEFINE = re.compile(r"^#define GUIDE_(\w+) R\(([-+0-9.eE]+)\)", re.M)
 
@@ -28,10 +28,8 @@ def natural_broad_share(lam: float, mu: float, eps: float) -> float:
     sphere, Σ_k m_k with m_k = λ^k/k! (2π a_k)^{-3/2} · 2π a_k (1 − e^{−2/a_k}), a_k = ε² + kμ."""
     if lam <= 0.0:
         return 0.0
-    k = np.arange(int(lam + 15.0 * math.sqrt(lam + 1.0) + 40.0) + 1, dtype=float)
-    a = eps * eps + k * mu
-    log_m = (k * math.log(lam) - gammaln(k + 1.0) - 1.5 * np.log(2.0 * math.pi * a)
-             + np.log(2.0 * math.pi * a * -np.expm1(-2.0 / a)))
+    coef, a = log_term_coefficients(series_window(lam), lam, mu, eps)
+    log_m = coef + np.log(2.0 * math.pi * a * -np.expm1(-2.0 / a))
     top = log_m.max()
     w = np.exp(log_m - top)
     return float(w[1:].sum() / w.sum())
@@ -72,7 +70,8 @@ def scene_constants(config, lambda_max: float) -> dict:
     the kernel sets κ_0 = α per pixel and the table is 0 (no broad terms)."""
     m = config.medium
     eps2 = m.epsilon ** 2
-    table = share_table(lambda_max, m.mu, m.epsilon)
-    if getattr(config, "weight", "fpi-rt") == "fpi-sw":
-        table = ShareTable(np.zeros_like(table.values), table.scale)
+    if config.weight == "fpi-sw":
+        table = ShareTable(np.zeros(SHARE_TABLE_SIZE, np.float32), 1.0)
+    else:
+        table = share_table(lambda_max, m.mu, m.epsilon)
     return {"kappa0": 1.0 / eps2, "kappa1": 1.0 / (eps2 + m.mu), "share": table}
