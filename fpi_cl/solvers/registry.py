@@ -3,7 +3,7 @@ condition of a config. Each solver class takes (config, device) and has
 run(bc, paths, seed, progress) -> Result."""
 from __future__ import annotations
 
-from typing import Callable, Optional
+from typing import Optional
 
 from fpi_cl.config.solve import SolveConfig, load_solve_config, parse_solve_config
 from fpi_cl.errors import Interrupted, UserError
@@ -13,7 +13,7 @@ from fpi_cl.solvers.angles import AngleIntegrationSolver
 from fpi_cl.solvers.frenet import FrenetRootSolver
 from fpi_cl.solvers.generation import GenerationSolver
 from fpi_cl.solvers.perturbation import PerturbationSolver
-from fpi_cl.solvers.result import Result
+from fpi_cl.solvers.result import ProgressHook, Result, SolveResults  # noqa: F401
 from fpi_cl.solvers.smc import SmcSolver
 
 SOLVERS = {
@@ -42,23 +42,31 @@ def as_config(config) -> SolveConfig:
 
 
 def solve(config, device=None, paths: Optional[int] = None, seed: Optional[int] = None,
-          progress: Optional[Callable[[int], None]] = None) -> list[Result]:
+          progress=None) -> SolveResults:
     """Evaluate G_M for every boundary condition of `config` (a SolveConfig, a dict or a
-    YAML path). `device`: a Device, or a --device spec. Raises Interrupted on Ctrl-C with
-    the finished conditions' results."""
+    YAML path). `device`: a Device, or a --device spec. Returns a SolveResults: the list
+    of Result, one per condition (arclength major, angle minor), that also gives arrays
+    on the sweep grid (docs/api.md). `progress`: True (a tqdm.auto bar), False or None,
+    a callable(done, total) in paths, or a one-argument hook called with each increment
+    (the CLI's bar). Raises Interrupted on Ctrl-C with the finished conditions' results
+    (a SolveResults too)."""
     from fpi_cl.device.opencl import Device, open_device
     cfg = as_config(config)
     updates = {k: v for k, v in (("paths", paths), ("seed", seed)) if v is not None}
     if updates:
         cfg = parse_solve_config({**cfg.model_dump(exclude_none=True), **updates})
     dev = device if isinstance(device, Device) else open_device(device)
-    results: list[Result] = []
     bcs = boundary_conditions(cfg)
     check_weight_range(cfg, bcs)
+    hook = ProgressHook(progress, len(bcs) * cfg.paths,
+                        f"solving {len(bcs)} condition{'s' * (len(bcs) != 1)}")
+    results = SolveResults.for_config(cfg)
     try:
         solver = solver_class(cfg.solver)(cfg, dev)
         for bc in bcs:
-            results.append(solver.run(bc, cfg.paths, cfg.seed, progress))
+            results.append(solver.run(bc, cfg.paths, cfg.seed, hook))
     except KeyboardInterrupt:
         raise Interrupted(results) from None
+    finally:
+        hook.close()
     return results
