@@ -17,7 +17,8 @@ from fpi_cl.errors import Interrupted, NoDeviceError, UserError
 
 __version__ = "0.1.0"
 __all__ = ["solve", "render", "Result", "SolveResults", "RenderImages", "SolveConfig",
-           "load_solve_config", "parse_solve_config", "UserError", "NoDeviceError", "Interrupted", "__version__"]
+           "load_solve_config", "parse_solve_config", "UserError", "NoDeviceError", "Interrupted",
+           "__version__"]
 
 _LAZY = {"SolveConfig": "fpi_cl.config.solve", "load_solve_config": "fpi_cl.config.solve",
          "parse_solve_config": "fpi_cl.config.solve", "Result": "fpi_cl.solvers.result",

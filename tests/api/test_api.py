@@ -215,7 +215,8 @@ def test_render_returns_what_the_cli_writes_and_writes_nothing_itself(tmp_path, 
     assert np.array_equal(y, (images.mantissa * 10.0 ** (images.exponent - scale)).astype(np.float32))
     for key in ("value", "error", "weights", "passes", "paths", "config", "seed", "pixels"):
         assert images.statistics[key] == side[key], key
-    assert images.ess.shape == (3, 5) and images.statistics["error"]["ess_quantiles"]["min"] == images.ess.min()
+    assert images.ess.shape == (3, 5)
+    assert images.statistics["error"]["ess_quantiles"]["min"] == images.ess.min()
 
     written = fpi_cl.render(config, device=device, out=tmp_path / "api")
     assert sorted(p.name for p in (tmp_path / "api").iterdir()) == \
