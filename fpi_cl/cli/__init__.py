@@ -1,6 +1,7 @@
 """The `fpi-cl` command. `main` is the console script: it loads the commands (numpy,
 click, pydantic: a noticeable moment) inside the same Ctrl-C handling as the commands
 themselves, so an interrupt at any time ends with one line and exit code 130."""
+import _thread
 import signal
 import sys
 
@@ -47,8 +48,43 @@ def _quiet_after_interrupt(unraisable, _default=sys.unraisablehook):
     # A Ctrl-C inside a library's constructor (pyopencl's kernel cache, for one) leaves a
     # half-built object whose __del__ then fails; that is a consequence of the interrupt,
     # already reported in one line, not a second error.
+    if isinstance(getattr(unraisable, "exc_value", None), KeyboardInterrupt):
+        _deliver_again()
+        return
     if not _interrupts:
         _default(unraisable)
+
+
+REDELIVER_DELAY = 0.01      # seconds: long enough for the hook to have returned
+
+
+def _deliver_again():
+    """The Ctrl-C was raised where Python cannot propagate it (inside a __del__, a weakref
+    or GC callback) and is reported here instead: dropped, it would be lost, and with the
+    rest of a burst already ignored the run would go on to its end. It is raised again in
+    the main thread a moment later, once this hook has returned (raised inside the hook it
+    would be lost once more). Handlers, and so their KeyboardInterrupt, run in the main
+    thread, where the handler can be set again."""
+    import threading
+    try:
+        signal.signal(signal.SIGINT, _interrupt_again)
+    except ValueError:          # not the main thread
+        return
+    timer = threading.Timer(REDELIVER_DELAY, _thread.interrupt_main, (signal.SIGINT,))
+    timer.daemon = True
+    timer.start()
+
+
+def _interrupt_again(signum, frame):
+    # Still inside the hook: a little later again (a timer thread, so this handler does not
+    # call itself).
+    f = frame
+    while f is not None:
+        if f.f_code in (_quiet_after_interrupt.__code__, _deliver_again.__code__):
+            _deliver_again()
+            return
+        f = f.f_back
+    _note_interrupt(signum, frame)
 
 
 def main():

@@ -106,3 +106,64 @@ def test_library_noise_between_a_ctrl_c_and_our_line_is_dropped():
     err.write("interrupted: 0 of 3 conditions finished\n")
     err.write("wrote out.json\n")
     assert sink.getvalue() == "before\ninterrupted: 0 of 3 conditions finished\nwrote out.json\n"
+
+
+# A command that spins for a while after a Ctrl-C landed inside a __del__: Python reports
+# the KeyboardInterrupt there as "unraisable" instead of raising it.
+_SWALLOWED = '''
+import signal, sys, time
+import click
+from fpi_cl import cli
+from fpi_cl.cli import app
+
+class Trap:
+    def __del__(self):
+        signal.raise_signal(signal.SIGINT)     # its handler runs inside this __del__
+        for _ in range(1000):
+            pass
+
+@app.main.command("spin")
+def spin():
+    trap = Trap()
+    del trap
+    for _ in range(300):                       # 15 s unless the interrupt gets through
+        time.sleep(0.05)
+    click.echo("ran to the end")
+
+sys.argv = ["fpi-cl", "spin"]
+cli.main()
+'''
+
+
+def test_a_ctrl_c_swallowed_as_unraisable_still_stops_the_run(tmp_path):
+    """The first Ctrl-C of a burst makes the rest ignored; one that Python could only report
+    as unraisable (raised inside a __del__) was dropped by the quiet hook, and the run went
+    on to its end (a CI run hung so). It is raised again: one line, exit 130."""
+    import os
+    import sys
+    from pathlib import Path
+    script = tmp_path / "spin.py"
+    script.write_text(_SWALLOWED)
+    root = str(Path(__file__).resolve().parents[2])
+    env = {**os.environ, "PYTHONPATH": os.pathsep.join([root, os.environ.get("PYTHONPATH", "")])}
+    p = subprocess.run([sys.executable, str(script)], capture_output=True, text=True,
+                       timeout=60, env=env)
+    assert "ran to the end" not in p.stdout
+    assert p.returncode == 130, (p.returncode, p.stderr)
+    assert p.stderr == "interrupted\n", p.stderr
+
+
+def test_an_interrupt_due_inside_the_hook_waits_for_it_to_return(monkeypatch):
+    """Raised inside the unraisable hook, the interrupt would be lost again: the handler
+    that delivers it again defers itself while the hook is on the stack."""
+    import fpi_cl.cli as entry
+    deferred, noted = [], []
+    monkeypatch.setattr(entry, "_deliver_again", lambda: deferred.append(True))
+    monkeypatch.setattr(entry, "_note_interrupt", lambda signum, frame: noted.append(signum))
+    hook_frame = type("Frame", (), {"f_code": entry._quiet_after_interrupt.__code__, "f_back": None})()
+    inner = type("Frame", (), {"f_code": test_a_ctrl_c_swallowed_as_unraisable_still_stops_the_run.__code__,
+                               "f_back": hook_frame})()
+    entry._interrupt_again(signal.SIGINT, inner)
+    assert deferred == [True] and noted == []
+    entry._interrupt_again(signal.SIGINT, type("Frame", (), {"f_code": None, "f_back": None})())
+    assert noted == [signal.SIGINT]
