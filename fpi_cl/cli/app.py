@@ -1,6 +1,6 @@
 """The `fpi-cl` command (docs/method.md §7): the click group `main` and its commands, one
 module per command group beside this one (devices, solve, bench, validate, perturb, render,
-random_flight); what they share is in common.py.
+random_flight, config); what they share is in common.py.
 
 Each command imports its solvers and studies inside its body, so `fpi-cl --help` stays fast
 and tests can replace those modules before a command looks them up.
@@ -27,8 +27,8 @@ def main():
 
 
 def _register() -> None:
-    from fpi_cl.cli import bench, devices, perturb, random_flight, render, solve, validate
-    for module in (devices, solve, bench, validate, perturb, render, random_flight):
+    from fpi_cl.cli import bench, config, devices, perturb, random_flight, render, solve, validate
+    for module in (devices, solve, bench, validate, perturb, render, random_flight, config):
         for command in module.COMMANDS:
             main.add_command(command)
 

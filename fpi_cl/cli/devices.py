@@ -14,8 +14,22 @@ def _device_type(cl, dev) -> str:
     return cl.device_type.to_string(dev.type)
 
 
+def device_record(cl, index, plat, dev, default: bool) -> dict:
+    """What `devices --format json` gives for one device (its index for --device)."""
+    return {"index": index, "default": bool(default), "name": dev.name.strip(),
+            "platform": plat.name.strip(), "type": _device_type(cl, dev),
+            "vendor": dev.vendor.strip(), "version": dev.version.strip(),
+            "driver_version": dev.driver_version.strip(),
+            "compute_units": int(dev.max_compute_units),
+            "global_memory_bytes": int(dev.global_mem_size),
+            "max_allocation_bytes": int(dev.max_mem_alloc_size),
+            "double": bool(dev.double_fp_config)}
+
+
 @click.command()
-def devices():
+@click.option("--format", "fmt", type=click.Choice(["table", "json"]), default="table",
+              show_default=True, help="json: one object per device, for scripts.")
+def devices(fmt):
     """List OpenCL platforms and devices, numbered for --device."""
     import pyopencl as cl
 
@@ -27,6 +41,11 @@ def devices():
         default = devmod.select_device(None)
     except UserError:
         default = None      # a bad PYOPENCL_CTX only matters to runs without --device
+    if fmt == "json":
+        import json
+        click.echo(json.dumps([device_record(cl, i, plat, dev, dev == default)
+                               for i, (plat, dev) in enumerate(found)], indent=2))
+        return
     rows = []
     for i, (plat, dev) in enumerate(found):
         rows.append((str(i) + ("*" if dev == default else ""), dev.name.strip(), plat.name.strip(),

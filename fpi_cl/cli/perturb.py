@@ -6,12 +6,12 @@ import click
 
 from fpi_cl.errors import UserError
 from fpi_cl.cli.common import (EXIT_INTERRUPTED, Count, device_option, out_dir_option,
-                               require_matplotlib, seed_option, segment_list)
+                               require_matplotlib, seed_option, segment_list, set_option)
 
 
-def _perturb_config(config, seed):
+def _perturb_config(config, seed, settings=()):
     from fpi_cl.config.solve import load_solve_config, parse_solve_config
-    cfg = load_solve_config(config)
+    cfg = load_solve_config(config, settings)
     if seed is not None:
         cfg = parse_solve_config({**cfg.model_dump(exclude_none=True), "seed": seed}, str(config))
     require_matplotlib()
@@ -24,8 +24,9 @@ def _perturb_config(config, seed):
 @device_option
 @seed_option("config")
 @click.option("--quick", is_flag=True, help="Tiny sizes (seconds): a smoke test of the pipeline.")
+@set_option
 @click.pass_context
-def perturb_diagnostics(ctx, config, out_dir, device_spec, seed, quick):
+def perturb_diagnostics(ctx, config, out_dir, device_spec, seed, quick, settings):
     """Appendix C of the perturbation solver on the C.3 environment: C.1 slice-weight
     histograms, C.2 running average, C.3 tangent distributions against the exact law,
     and the autocorrelation time of log W. M, weights, precision and the chain block come
@@ -33,7 +34,7 @@ def perturb_diagnostics(ctx, config, out_dir, device_spec, seed, quick):
     from fpi_cl.device.opencl import open_device
     from fpi_cl.studies.perturbation import QUICK, Sizes, c3_overrides, check_diagnostics_config, run_diagnostics
 
-    cfg = _perturb_config(config, seed)
+    cfg = _perturb_config(config, seed, settings)
     check_diagnostics_config(cfg, str(config))
     from fpi_cl.io.output import prepare_out_dir
     out = prepare_out_dir(out_dir)
@@ -71,9 +72,10 @@ def perturb_diagnostics(ctx, config, out_dir, device_spec, seed, quick):
 @click.option("--annealing/--no-annealing", default=True, show_default=True,
               help="Add the annealed-importance-sampling reference (minutes at M = 66).")
 @seed_option("config")
+@set_option
 @click.pass_context
 def perturb_coiling(ctx, config, out_dir, device_spec, segments, precision, max_paths,
-                    generation_max_paths, chains, annealing, seed):
+                    generation_max_paths, chains, annealing, seed, settings):
     """Does the perturbation solver 'coil' (dissertation §4.2.3)? Chain estimates against
     generation (measure) as the path count grows, in float and double, with and without
     re-projection, and from one smooth seed without burn-in, on the C.3 environment;
@@ -81,7 +83,7 @@ def perturb_coiling(ctx, config, out_dir, device_spec, segments, precision, max_
     from fpi_cl.device.opencl import open_device
     from fpi_cl.studies.perturbation import coiling_study
 
-    cfg = _perturb_config(config, seed)
+    cfg = _perturb_config(config, seed, settings)
     from fpi_cl.io.output import prepare_out_dir
     out = prepare_out_dir(out_dir)
     checkpoints = [n for n in (10 ** 6, 3 * 10 ** 6, 10 ** 7, 3 * 10 ** 7, 10 ** 8, 3 * 10 ** 8, 10 ** 9)

@@ -5,7 +5,7 @@ import click
 
 from fpi_cl.config.solve import MAX_PATHS
 from fpi_cl.cli.common import (EXIT_INTERRUPTED, Count, LazyProgress, device_option, interrupts_deferred,
-                               out_file_option, seed_option)
+                               out_file_option, seed_option, set_option)
 from fpi_cl.errors import Interrupted, UserError
 
 
@@ -27,8 +27,9 @@ def _emit(text: str, out, what: str = "") -> None:
 @out_file_option("Write the results to FILE (atomically) instead of stdout.")
 @click.option("--format", "fmt", type=click.Choice(["table", "json", "csv"]), default="table",
               show_default=True)
+@set_option
 @click.pass_context
-def solve(ctx, config, device_spec, paths, seed, out, fmt):
+def solve(ctx, config, device_spec, paths, seed, out, fmt, settings):
     """Evaluate G_M for every boundary condition of the YAML CONFIG."""
     from fpi_cl.config.solve import load_solve_config, parse_solve_config
     from fpi_cl.device.opencl import open_device
@@ -36,7 +37,7 @@ def solve(ctx, config, device_spec, paths, seed, out, fmt):
     from fpi_cl.io.output import check_writable, format_csv, format_json, format_table
     from fpi_cl.solvers.registry import solve as run_solve   # looked up now: tests replace it
 
-    cfg = load_solve_config(config)
+    cfg = load_solve_config(config, settings)
     updates = {k: v for k, v in (("paths", paths), ("seed", seed)) if v is not None}
     if updates:
         cfg = parse_solve_config({**cfg.model_dump(exclude_none=True), **updates}, str(config))

@@ -1,11 +1,13 @@
 """`fpi-cl validate`: validation studies and their report (fpi_cl/studies/validation/)."""
 from __future__ import annotations
 
+import shlex
+
 import click
 
 from fpi_cl.config.solve import MAX_PATHS
 from fpi_cl.cli.common import (EXIT_INTERRUPTED, Count, LazyProgress, device_option, interrupts_deferred,
-                               out_dir_option, require_matplotlib, seed_option)
+                               out_dir_option, require_matplotlib, seed_option, set_option)
 from fpi_cl.errors import UserError
 
 
@@ -31,8 +33,9 @@ def _count_list(ctx, param, value):
 @click.option("--convergence-paths", callback=_count_list, metavar="N,N,...",
               help="Path counts of the convergence study (overrides the configs), e.g. 1e5,1e6,1e7.")
 @click.option("--full", is_flag=True, help="Add the convergence study's `full` counts (1e9 for m66.yaml).")
+@set_option
 @click.pass_context
-def validate(ctx, configs, out_dir, device_spec, paths, seed, convergence_paths, full):
+def validate(ctx, configs, out_dir, device_spec, paths, seed, convergence_paths, full, settings):
     """Run validation studies (configs/validation/*.yaml) and write a report comparing
     quadrature, angle integration and path generation, with CSV tables and plots."""
     from fpi_cl import __version__
@@ -43,7 +46,7 @@ def validate(ctx, configs, out_dir, device_spec, paths, seed, convergence_paths,
 
     cfgs = []
     for path in configs:
-        cfg = load_validation_config(path)
+        cfg = load_validation_config(path, settings)
         # --convergence-paths applies to the configs that have a convergence study.
         conv = convergence_paths if cfg.convergence is not None or len(configs) == 1 else None
         cfgs.append((str(path), with_overrides(cfg, str(path), paths, seed, conv)))
@@ -59,6 +62,7 @@ def validate(ctx, configs, out_dir, device_spec, paths, seed, convergence_paths,
     flags += [f"--seed {seed}"] if seed is not None else []
     flags += [f"--convergence-paths {','.join(str(n) for n in convergence_paths)}"] if convergence_paths else []
     flags += ["--full"] if full else []
+    flags += [f"--set {shlex.quote(s)}" for s in settings]
     command = " ".join(["fpi-cl validate", *configs, *flags])
     total = sum(total_paths(c, full) for _, c in cfgs)
     progress = LazyProgress(total, f"validating {len(cfgs)} config{'s' * (len(cfgs) != 1)}")

@@ -218,7 +218,12 @@ def parse_render_config(data, source: str = "config") -> RenderConfig:
 def load_render_config(path, settings=()) -> RenderConfig:
     """The config with its output name defaulting to the file's stem, and the `--set`
     KEY=VALUE settings applied."""
-    data = apply_settings(read_yaml(path), settings, str(path))
+    return render_config_of_file(apply_settings(read_yaml(path), settings, str(path)), path)
+
+
+def render_config_of_file(data, path) -> RenderConfig:
+    """The document `data` read from the file at `path`: its output name defaults to the
+    file's stem."""
     if isinstance(data, dict) and "output" not in data:
         data = {**data, "output": {"name": Path(path).stem}}
     return parse_render_config(data, str(path))

@@ -310,5 +310,8 @@ def parse_solve_config(data, source: str = "config") -> SolveConfig:
     return validate_config(SolveConfig, data, source)
 
 
-def load_solve_config(path) -> SolveConfig:
-    return parse_solve_config(read_yaml(path), str(path))
+def load_solve_config(path, settings=()) -> SolveConfig:
+    """The config in the file at `path`, with the `--set` KEY=VALUE `settings` applied to
+    its keys before it is checked."""
+    from fpi_cl.config.yaml_input import apply_settings
+    return parse_solve_config(apply_settings(read_yaml(path), settings, str(path)), str(path))

@@ -147,8 +147,10 @@ def parse_validation_config(data, source: str = "config") -> ValidationConfig:
     return cfg
 
 
-def load_validation_config(path) -> ValidationConfig:
-    return parse_validation_config(read_yaml(path), str(path))
+def load_validation_config(path, settings=()) -> ValidationConfig:
+    """The config in the file at `path`, with the `--set` KEY=VALUE `settings` applied."""
+    from fpi_cl.config.yaml_input import apply_settings
+    return parse_validation_config(apply_settings(read_yaml(path), settings, str(path)), str(path))
 
 
 def with_overrides(cfg: ValidationConfig, source: str, paths: Optional[int] = None,
