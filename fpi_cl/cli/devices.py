@@ -7,11 +7,8 @@ from fpi_cl.errors import UserError
 
 
 def _device_type(cl, dev) -> str:
-    for flag, name in ((cl.device_type.GPU, "GPU"), (cl.device_type.CPU, "CPU"),
-                       (cl.device_type.ACCELERATOR, "accelerator")):
-        if dev.type & flag:
-            return name
-    return cl.device_type.to_string(dev.type)
+    from fpi_cl.io.provenance import device_type
+    return device_type(dev)
 
 
 def device_record(cl, index, plat, dev, default: bool) -> dict:

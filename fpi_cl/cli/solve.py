@@ -35,8 +35,10 @@ def solve(ctx, config, device_spec, paths, seed, out, fmt, settings):
     from fpi_cl.device.opencl import open_device
     from fpi_cl.model.geometry import boundary_conditions
     from fpi_cl.io.output import check_writable, format_csv, format_json, format_table
+    from fpi_cl.io.provenance import RunClock, provenance
     from fpi_cl.solvers.registry import solve as run_solve   # looked up now: tests replace it
 
+    clock = RunClock()
     cfg = load_solve_config(config, settings)
     updates = {k: v for k, v in (("paths", paths), ("seed", seed)) if v is not None}
     if updates:
@@ -48,11 +50,11 @@ def solve(ctx, config, device_spec, paths, seed, out, fmt, settings):
     swept = bool(cfg.sweep and cfg.sweep.receiver_angle_deg)
     n_bc = len(boundary_conditions(cfg))
 
-    def render(results, dev):
+    def render(results, dev, **extra):
         if fmt == "json":
-            return format_json(results, swept)
+            return format_json(results, swept, provenance(cfg, dev, clock, config, **extra))
         if fmt == "csv":
-            return format_csv(results, swept)
+            return format_csv(results, swept, provenance(cfg, dev, clock, config, **extra))
         return format_table(results, cfg, dev.label if dev is not None else None)
 
     progress = LazyProgress(n_bc * cfg.paths, f"solving {n_bc} condition{'s' * (n_bc != 1)}")
@@ -65,7 +67,7 @@ def solve(ctx, config, device_spec, paths, seed, out, fmt, settings):
             progress.close()
             finished = err.finished if isinstance(err, Interrupted) else []
             if finished:
-                _emit(render(finished, dev), out)      # the note below says where
+                _emit(render(finished, dev, interrupted=True), out)      # the note below says where
                 click.echo(f"interrupted: {len(finished)} of {n_bc} conditions finished "
                            f"({'written to ' + str(out) if out else 'shown above'})", err=True)
             else:

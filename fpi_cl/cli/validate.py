@@ -43,6 +43,7 @@ def validate(ctx, configs, out_dir, device_spec, paths, seed, convergence_paths,
     from fpi_cl.studies.validation.study import run_study, total_paths
     from fpi_cl.config.validation import load_validation_config, with_overrides
     from fpi_cl.studies.validation.output import prepare_dir, write_outputs
+    from fpi_cl.io.provenance import RunClock, provenance
 
     cfgs = []
     for path in configs:
@@ -67,12 +68,15 @@ def validate(ctx, configs, out_dir, device_spec, paths, seed, convergence_paths,
     total = sum(total_paths(c, full) for _, c in cfgs)
     progress = LazyProgress(total, f"validating {len(cfgs)} config{'s' * (len(cfgs) != 1)}")
     echo = lambda msg: (progress.close(), click.echo(msg, err=True))   # noqa: E731
-    studies = []
+    studies, records = [], []
     try:
         dev = open_device(device_spec)
         for source, cfg in cfgs:
+            clock = RunClock()
             study = run_study(cfg, source, dev, full, progress, echo)
             studies.append(study)
+            records.append(provenance(cfg, dev, clock, source, command=command,
+                                      interrupted=bool(study.interrupted)))
             if study.interrupted:
                 break
     finally:
@@ -80,7 +84,8 @@ def validate(ctx, configs, out_dir, device_spec, paths, seed, convergence_paths,
     # The report is one set (CSVs, figures, validation.md, validation.json): a Ctrl-C while
     # it is written waits for the set to be complete.
     with interrupts_deferred() as caught:
-        write_outputs(studies, out_dir, command, __version__, echo=lambda m: click.echo(m, err=True))
+        write_outputs(studies, out_dir, command, __version__, echo=lambda m: click.echo(m, err=True),
+                      provenance=records)
     from fpi_cl.studies.validation.report import summary_text
     for study in studies:
         for line in summary_text(study):

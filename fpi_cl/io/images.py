@@ -22,6 +22,7 @@ from fpi_cl.errors import UserError
 from fpi_cl.io.output import interrupts_deferred, jsonable
 
 SCALE_ATTRIBUTE = "fpi_cl:log10_scale"
+PROVENANCE_ATTRIBUTE = "fpi_cl:provenance"     # the whole provenance record, as JSON
 FLOAT_TINY_LOG10 = -44.85        # below this float32 is 0 (with denormals, 1.4e-45)
 
 
@@ -138,11 +139,30 @@ class OutputSet:
 RENDER_SET_SUFFIXES = (".exr", ".png", "_error.exr", ".json")
 
 
+def provenance_attributes(record: dict) -> dict:
+    """EXR header attributes of a provenance record (fpi_cl/io/provenance.py), all strings:
+    the main keys one by one and the whole record as JSON under PROVENANCE_ATTRIBUTE."""
+    record = jsonable(record)
+    dev = record.get("device") or {}
+    device = str(dev.get("name") or "")
+    if dev.get("platform"):
+        device += f" ({dev['platform']}, {dev.get('type')})"
+    return {"fpi_cl:version": str(record.get("fpi_cl_version")),
+            "fpi_cl:seed": str(record.get("seed")),      # a string: seeds run to 2^64
+            "fpi_cl:device": device,
+            "fpi_cl:started_utc": str(record.get("started_utc")),
+            "fpi_cl:wall_seconds": repr(record.get("wall_seconds")),
+            "fpi_cl:config": json.dumps(record.get("config"), allow_nan=False),
+            PROVENANCE_ATTRIBUTE: json.dumps(record, allow_nan=False)}
+
+
 def write_render(directory, name: str, log10_values: np.ndarray, rel_stderr: np.ndarray,
-                 sidecar: dict) -> dict:
+                 sidecar: dict, provenance: dict | None = None) -> dict:
     """NAME.exr, NAME.png, NAME_error.exr and NAME.json in `directory`; returns the paths
-    (also recorded in the sidecar under "files")."""
+    (also recorded in the sidecar under "files"). `provenance` goes into the sidecar under
+    "provenance" and into both EXR headers (provenance_attributes)."""
     out = OutputSet(Path(directory))
+    prov_attrs = provenance_attributes(provenance) if provenance is not None else {}
     try:
         scale = exr_scale(log10_values)
         linear = linear_pixels(log10_values, scale)
@@ -153,13 +173,17 @@ def write_render(directory, name: str, log10_values: np.ndarray, rel_stderr: np.
                           "underflow_pixels": int(np.sum(finite & (linear == 0.0)))}
         files = {}
         both = np.stack([linear, log10_values.astype(np.float32)], axis=-1)
+        if provenance is not None:
+            sidecar["provenance"] = provenance
         files["image"] = out.image(f"{name}.exr", both, "float", channels=("Y", "log10"),
                                    attributes={SCALE_ATTRIBUTE: scale,
-                                               "fpi_cl:quantity": str(sidecar.get("quantity", ""))})
+                                               "fpi_cl:quantity": str(sidecar.get("quantity", "")),
+                                               **prov_attrs})
         png = np.round(normalised_log(log10_values) * 255.0).astype(np.uint8)
         files["png"] = out.image(f"{name}.png", png, "uint8")
         # Relative standard error; NaN where the pixel's value is 0 (no error is defined).
-        files["error"] = out.image(f"{name}_error.exr", rel_stderr.astype(np.float32), "float")
+        files["error"] = out.image(f"{name}_error.exr", rel_stderr.astype(np.float32), "float",
+                                   attributes=prov_attrs)
         sidecar["files"] = {k: str(v) for k, v in files.items()}
         sidecar["files"]["sidecar"] = str(Path(directory) / f"{name}.json")
         files["sidecar"] = out.text(f"{name}.json",

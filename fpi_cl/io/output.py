@@ -20,6 +20,9 @@ from fpi_cl.model.records import ESS_TRUSTED
 KEYS = ("arclength", "receiver_angle_deg", "value", "log10", "rel_stderr", "ess", "paths",
         "valid_fraction", "feasible", "seconds", "warning", "paths_per_second")
 
+PROVENANCE = "provenance"           # the key of each result's provenance (JSON)
+CSV_PROVENANCE = "# provenance: "   # the CSV comment line that holds it
+
 MARK = "*"
 TABLE_WIDTH = 120           # tables wider than this are split into blocks of columns
 
@@ -54,9 +57,23 @@ def result_dicts(results, swept_angle: Optional[bool] = None) -> list[dict]:
     return [jsonable(r.to_dict(swept_angle)) for r in results]
 
 
-def format_json(results, swept_angle: Optional[bool] = None) -> str:
+def format_json(results, swept_angle: Optional[bool] = None,
+                provenance: Optional[dict] = None) -> str:
+    """The results as a JSON list of objects (docs/method.md §7). With `provenance`
+    (fpi_cl/io/provenance.py), each object ends with it under the key `provenance`, on one
+    line: the list and its other keys stay as they were for the scripts that read them."""
     # allow_nan=False: a NaN that slipped past jsonable is a bug, not output.
-    return json.dumps(result_dicts(results, swept_angle), indent=2, allow_nan=False) + "\n"
+    dicts = result_dicts(results, swept_angle)
+    if provenance is None or not dicts:
+        return json.dumps(dicts, indent=2, allow_nan=False) + "\n"
+    prov = json.dumps(jsonable(provenance), allow_nan=False)
+    items = []
+    for d in dicts:
+        body = json.dumps({k: v for k, v in d.items() if k != PROVENANCE}, indent=2, allow_nan=False)
+        # body ends in "\n}": the provenance goes in as the last key, on a line of its own
+        body = body[:-2] + f',\n  "{PROVENANCE}": {prov}\n}}'
+        items.append("\n".join("  " + line for line in body.splitlines()))
+    return "[\n" + ",\n".join(items) + "\n]\n"
 
 
 def format_rows_json(rows: Iterable[dict]) -> str:
@@ -83,17 +100,36 @@ def _csv_cell(v) -> str:
     return str(v)
 
 
-def format_csv(results, swept_angle: Optional[bool] = None) -> str:
+def format_csv(results, swept_angle: Optional[bool] = None,
+               provenance: Optional[dict] = None) -> str:
     """One row per condition, the JSON keys as columns. `warning` is always a column
-    (empty when there is none) so that files from different runs share a header."""
+    (empty when there is none) so that files from different runs share a header. With
+    `provenance`, the file starts with two comment lines: a summary, and
+    `# provenance: {JSON}` (read_csv_provenance); readers skip them with comment="#"
+    (pandas) or by dropping the lines that start with "#"."""
     dicts = result_dicts(results, swept_angle)
     cols = _columns(dicts)
     buf = io.StringIO()
+    if provenance is not None:
+        from fpi_cl.io.provenance import summary_line
+        record = jsonable(provenance)
+        buf.write("# " + " ".join(summary_line(record).split()) + "\n")
+        buf.write(f"{CSV_PROVENANCE}{json.dumps(record, allow_nan=False)}\n")
     w = csv.writer(buf, lineterminator="\n")
     w.writerow(cols)
     for d in dicts:
         w.writerow([_csv_cell(d.get(k)) for k in cols])
     return buf.getvalue()
+
+
+def read_csv_provenance(text: str) -> Optional[dict]:
+    """The provenance record in the comment lines of a CSV that format_csv wrote."""
+    for line in text.splitlines():
+        if not line.startswith("#"):
+            break
+        if line.startswith(CSV_PROVENANCE):
+            return json.loads(line[len(CSV_PROVENANCE):])
+    return None
 
 
 # --- tables ---------------------------------------------------------------------------

@@ -461,10 +461,13 @@ def render_scene(scene: PreparedScene, device, out_dir,
     Ctrl-C or the time limit writes the passes done (the result says `interrupted`);
     KeyboardInterrupt before the first pass has finished writes nothing."""
     from fpi_cl.io.images import write_render
+    from fpi_cl.io.provenance import RunClock, provenance
+    clock = RunClock()
     result = Renderer(scene.config, device, media=scene.media).run(progress, time_limit)
     t0 = time.perf_counter()
     sidecar = result.sidecar(scene.source)
-    files = write_render(out_dir, scene.config.output.name, result.log10, result.rel_stderr, sidecar)
+    files = write_render(out_dir, scene.config.output.name, result.log10, result.rel_stderr, sidecar,
+                         provenance(scene.config, device, clock, scene.source))
     result.seconds["write"] = time.perf_counter() - t0
     return files, summary_line(result), result
 
@@ -497,12 +500,15 @@ def render(config, device=None, out: Optional[str] = None,
     if updates:
         cfg = parse_render_config({**cfg.model_dump(exclude_none=True), **updates}, source or "config")
     dev = device if isinstance(device, Device) else open_device(device)
+    from fpi_cl.io.provenance import RunClock, provenance
+    clock = RunClock()
     try:
         result = Renderer(cfg, dev, base).run(progress, time_limit)
     except KeyboardInterrupt:
         raise Interrupted([]) from None
     if out is not None:
         t0 = time.perf_counter()
-        write_render(out, cfg.output.name, result.log10, result.rel_stderr, result.sidecar(source))
+        write_render(out, cfg.output.name, result.log10, result.rel_stderr, result.sidecar(source),
+                     provenance(cfg, dev, clock, source))
         result.seconds["write"] = time.perf_counter() - t0
     return result

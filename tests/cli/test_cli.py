@@ -233,8 +233,9 @@ def sweep_json(tmp_path_factory):
 def test_json_keys_and_types(sweep_json):
     assert len(sweep_json) == len(SWEEP["arclength"]) * len(SWEEP["receiver_angle_deg"])
     for d in sweep_json:
-        assert SPEC_KEYS | {"receiver_angle_deg"} <= set(d)
-        assert set(d) - SPEC_KEYS - {"receiver_angle_deg"} <= OPTIONAL_KEYS
+        # the command adds each result's provenance (tests/cli/test_provenance.py)
+        assert SPEC_KEYS | {"receiver_angle_deg", "provenance"} <= set(d)
+        assert set(d) - SPEC_KEYS - {"receiver_angle_deg", "provenance"} <= OPTIONAL_KEYS
         assert isinstance(d["value"], str) and isinstance(d["feasible"], bool)
         assert isinstance(d["paths"], int)
         if "warning" in d:
@@ -293,9 +294,13 @@ def test_table_marks_uniform_as_biased(tmp_path):
 def test_csv(tmp_path, sweep_json):
     result = invoke("solve", write_config(tmp_path, sweep=SWEEP), "--format", "csv")
     assert result.exit_code == 0, result.output
-    rows = list(csv.DictReader(io.StringIO(result.stdout)))
-    header = result.stdout.splitlines()[0].split(",")
-    json_keys = {k for d in sweep_json for k in d}
+    # the provenance comes first, as two comment lines (tests/cli/test_provenance.py)
+    comments = [ln for ln in result.stdout.splitlines() if ln.startswith("#")]
+    assert len(comments) == 2 and result.stdout.startswith(comments[0] + "\n" + comments[1] + "\n")
+    table = result.stdout.split("\n", 2)[2]
+    rows = list(csv.DictReader(io.StringIO(table)))
+    header = table.splitlines()[0].split(",")
+    json_keys = {k for d in sweep_json for k in d} - {"provenance"}
     assert json_keys <= set(header) and set(header) - json_keys <= {"warning"}
     assert header[:2] == ["arclength", "receiver_angle_deg"]
     assert len(rows) == len(sweep_json)

@@ -31,8 +31,9 @@ def check_set_targets(out: Path) -> None:
             raise UserError(f"{out / fixed}: is a directory; nothing was written")
 
 
-def write_outputs(studies, out_dir, command: str, version: str, echo=None) -> list:
-    """Write everything for `studies` into out_dir; returns the paths written."""
+def write_outputs(studies, out_dir, command: str, version: str, echo=None, provenance=None) -> list:
+    """Write everything for `studies` into out_dir; returns the paths written.
+    `provenance`: a record per study for validation.json."""
     from fpi_cl.studies.validation import plots as plots
     out = Path(out_dir)
     written, figures, csvs = [], {}, {}
@@ -74,7 +75,7 @@ def write_outputs(studies, out_dir, command: str, version: str, echo=None) -> li
                     save_png(f"{name}_{weight}_{method}_paths.png",
                              plots.convergence_tables_figure(study, weight, method), (name, weight, method))
     when = datetime.datetime.now(datetime.timezone.utc).strftime("%Y-%m-%d %H:%M UTC")
-    write_atomic(out / RECORD, studies_json(studies))
+    write_atomic(out / RECORD, studies_json(studies, provenance))
     write_atomic(out / REPORT, report_markdown(studies, figures, csvs, command, version, when))
     written += [out / RECORD, out / REPORT]
     if echo:

@@ -132,8 +132,13 @@ def study_record(study: Study) -> dict:
             "convergence": tables(study.convergence)}
 
 
-def studies_json(studies) -> str:
-    return json.dumps(jsonable([study_record(s) for s in studies]), indent=1, allow_nan=False) + "\n"
+def studies_json(studies, provenance=None) -> str:
+    """validation.json; `provenance`: one record per study (fpi_cl/io/provenance.py), kept
+    under each study's `provenance` key."""
+    records = [study_record(s) for s in studies]
+    for record, prov in zip(records, provenance or []):
+        record["provenance"] = prov
+    return json.dumps(jsonable(records), indent=1, allow_nan=False) + "\n"
 
 
 # --- Markdown -----------------------------------------------------------------------------
