@@ -4,11 +4,11 @@ from __future__ import annotations
 
 import click
 
-from fpi_cl.cli.common import FpiGroup, set_option
+from fpi_cl.cli.common import set_option
 from fpi_cl.config.kinds import KINDS
 
 
-@click.group("config", cls=FpiGroup)
+@click.group("config")
 def config_group():
     """Show a config resolved, or the schema of a kind of config."""
 
@@ -29,7 +29,7 @@ def show(config, kind, settings):
 
 
 @config_group.command("schema")
-@click.argument("kind", type=click.Choice(KINDS))
+@click.argument("kind", type=click.Choice(KINDS), metavar="KIND")
 def schema(kind):
     """Print the JSON schema of a KIND config (solve, render or validation)."""
     from fpi_cl.config.kinds import schema as kind_schema
