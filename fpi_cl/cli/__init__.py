@@ -76,8 +76,9 @@ def _deliver_again():
 
 
 def _interrupt_again(signum, frame):
-    # Still inside the hook: a little later again (a timer thread, so this handler does not
-    # call itself).
+    # The handler while an interrupt waits to be raised again. Due while the hook is still
+    # on the stack, it is put off once more (by a timer thread: re-raised from here, the
+    # handler would call itself); anywhere else it is the interrupt.
     f = frame
     while f is not None:
         if f.f_code in (_quiet_after_interrupt.__code__, _deliver_again.__code__):
