@@ -3,6 +3,7 @@ a file's kind, its resolved form (every default filled in) and each kind's JSON 
 from __future__ import annotations
 
 import json
+
 from fpi_cl.config.yaml_input import apply_settings, read_yaml
 from fpi_cl.errors import UserError
 
