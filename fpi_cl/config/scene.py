@@ -16,7 +16,7 @@ import numpy as np
 from pydantic import Field, ValidationError, field_validator, model_validator
 
 from fpi_cl.config.yaml_input import apply_settings
-from fpi_cl.config.solve import (MAX_COORDINATE, MAX_PATHS, MAX_SEGMENTS, MAX_WORK_GROUP, Medium, Strict, _format_error, _integer, _power_of_two, _unit, _vector, read_yaml,
+from fpi_cl.config.solve import (check_epsilon, check_physical_medium, MAX_COORDINATE, MAX_PATHS, MAX_SEGMENTS, MAX_WORK_GROUP, Medium, Strict, _format_error, _integer, _power_of_two, _unit, _vector, read_yaml,
                      validate_config)
 
 Vec3 = tuple[float, float, float]
@@ -171,6 +171,8 @@ class RenderConfig(Strict):
         if self.weight == "fpi-sw" and self.medium.sigma_b <= 0.0:
             raise ValueError("medium.sigma_b: must be > 0 for weight: fpi-sw (α = 1/(σ_b μ Δs); "
                              "objects may still have σ_b = 0, where only straight joints count)")
+        check_epsilon(self.medium, self.weight)
+        check_physical_medium(self.medium, self.weight)
         r, e = self.receiver, self.emitter
         up, n = np.array(r.up), np.array(r.normal)
         if np.linalg.norm(up - np.dot(up, n) * n) < 1e-6 * np.linalg.norm(up):

@@ -65,12 +65,41 @@ class Medium(Strict):
     mu: float = Field(1.0, gt=0.0, allow_inf_nan=False, strict=True)
     # Float directions resolve turns of ~1e-7 rad: a narrower unscattered joint cannot be
     # represented (1/(2ε²) must also stay inside float range); beyond 100 the narrow term is
-    # flat on the sphere (and ε² would leave float range).
-    epsilon: float = Field(0.075, ge=1e-5, le=100.0, allow_inf_nan=False, strict=True)
+    # flat on the sphere (and ε² would leave float range). `weight: physical` also takes
+    # ε = 0: the unscattered direction kept exactly (MIN_EPSILON is checked by the configs).
+    epsilon: float = Field(0.075, ge=0.0, le=100.0, allow_inf_nan=False, strict=True)
+    # weight: physical (docs/method.md §3.5): the Henyey–Greenstein anisotropy of one
+    # scattering (σ_a = μa, σ_b = μs in inverse length units; μs' = μs (1 − g)), and the
+    # refractive index that turns path length into time of flight t = n S / c.
+    g: Optional[float] = Field(None, gt=-1.0, lt=1.0, allow_inf_nan=False, strict=True)
+    refractive_index: Optional[float] = Field(None, ge=1.0, le=10.0, allow_inf_nan=False, strict=True)
 
     @property
     def sigma_t(self) -> float:
         return self.sigma_a + self.sigma_b
+
+
+# The narrowest unscattered joint the FPI kernels resolve (see Medium.epsilon).
+MIN_EPSILON = 1e-5
+
+
+def check_epsilon(medium: Medium, weight: str) -> None:
+    """ε below MIN_EPSILON is for weight: physical only (ε = 0 there: no narrow density)."""
+    if weight != "physical" and medium.epsilon < MIN_EPSILON:
+        raise ValueError(f"medium.epsilon: must be >= {MIN_EPSILON:g} (got {medium.epsilon!r})"
+                         + ("" if weight == "fpi-sw" else "; ε = 0 is for weight: physical"))
+
+
+def check_physical_medium(medium: Medium, weight: str) -> None:
+    if weight == "physical" and medium.g is None:
+        raise ValueError("medium.g: required for weight: physical (the Henyey–Greenstein "
+                         "anisotropy, e.g. 0.9)")
+    if weight != "physical" and medium.g is not None:
+        raise ValueError("medium.g: is for weight: physical (FPI-RT and FPI-SW use mu)")
+
+
+# Lengths in a physical config are in this unit (for time of flight): c in unit per ns.
+LENGTH_UNITS = {"mm": 299.792458, "cm": 29.9792458, "m": 0.299792458, "um": 299792.458}
 
 
 class Endpoint(Strict):
@@ -79,6 +108,25 @@ class Endpoint(Strict):
 
     _pos = field_validator("position", mode="before")(lambda cls, v: _vector(v))
     _dir = field_validator("direction", mode="before")(lambda cls, v: _unit(v))
+
+
+class Receiver(Endpoint):
+    """The receiver: a direction, or `direction: integrate` (solver: forward) for the
+    angle-integrated n(x_R, S) = ∫ G dω."""
+    direction: object
+
+    @field_validator("direction", mode="before")
+    @classmethod
+    def _dir(cls, v):       # replaces Endpoint's (a unit vector only)
+        if v == "integrate":
+            return v
+        if isinstance(v, str):
+            raise ValueError(f"must be a unit vector or 'integrate' (got {v[:40]!r})")
+        return _unit(v)
+
+    @property
+    def integrate(self) -> bool:
+        return self.direction == "integrate"
 
 
 class Sweep(Strict):
@@ -175,7 +223,10 @@ SMC_DEFAULT_FROM_SEGMENTS = 7
 
 
 def default_solver(data: dict) -> str:
-    """The solver a config without a `solver:` key runs (SMC_DEFAULT_FROM_SEGMENTS)."""
+    """The solver a config without a `solver:` key runs (SMC_DEFAULT_FROM_SEGMENTS; the
+    physical kernel's own forward walk for weight: physical)."""
+    if data.get("weight") == "physical":
+        return "forward"
     try:
         segments = _integer(data.get("segments", 66))
     except ValueError:
@@ -189,8 +240,8 @@ def default_solver(data: dict) -> str:
 
 class SolveConfig(Strict):
     solver: Literal["generation", "angle-integration", "perturbation", "frenet-root-solve",
-                    "smc"] = "generation"      # absent: default_solver()
-    weight: Literal["fpi-rt", "fpi-sw", "unit"] = "fpi-rt"
+                    "smc", "forward"] = "generation"      # absent: default_solver()
+    weight: Literal["fpi-rt", "fpi-sw", "unit", "physical"] = "fpi-rt"
     estimator: Literal["measure", "uniform"] = "measure"
     midpoint: Literal["bridge", "uniform", "dissertation"] = "bridge"
     segments: int = Field(66, ge=4, le=MAX_SEGMENTS)
@@ -199,7 +250,9 @@ class SolveConfig(Strict):
     precision: Literal["float", "double"] = "float"
     medium: Medium = Medium()
     source: Endpoint = Endpoint(position=(0, 0, 0), direction=(1, 0, 0))
-    receiver: Endpoint = Endpoint(position=(10, 0, 0), direction=(1, 0, 0))
+    receiver: Receiver = Receiver(position=(10, 0, 0), direction=(1, 0, 0))
+    # the unit of every length (weight: physical's time of flight, time_ns)
+    length_unit: Literal["mm", "cm", "m", "um"] = "mm"
     arclength: Optional[float] = Field(None, gt=0.0, allow_inf_nan=False, strict=True)
     sweep: Optional[Sweep] = None
     chain: Optional[Chain] = None     # solver: perturbation only; defaults when absent
@@ -238,6 +291,23 @@ class SolveConfig(Strict):
                              "(its density is not known, so it cannot be used with measure)")
         if self.weight == "fpi-sw" and self.medium.sigma_b <= 0.0:
             raise ValueError("medium.sigma_b: must be > 0 for weight: fpi-sw (α = 1/(σ_b μ Δs))")
+        check_epsilon(self.medium, self.weight)
+        check_physical_medium(self.medium, self.weight)
+        if self.solver == "forward" and self.weight != "physical":
+            raise ValueError("solver: forward needs weight: physical (its walk is the "
+                             "normalised kernel's own)")
+        if self.weight == "physical" and self.solver not in ("forward", "generation", "smc"):
+            raise ValueError(f"solver: '{self.solver}' does not take weight: physical "
+                             "(use forward, generation or smc)")
+        if self.weight == "physical" and self.solver != "forward" and self.medium.epsilon == 0.0:
+            raise ValueError(f"medium.epsilon: 0 needs solver: forward ({self.solver} draws "
+                             "every joint's turn from a density, and ε = 0 is a delta)")
+        if self.receiver.integrate:
+            if self.solver != "forward":
+                raise ValueError("receiver.direction: integrate needs solver: forward")
+            if self.sweep is not None and self.sweep.receiver_angle_deg is not None:
+                raise ValueError("sweep.receiver_angle_deg: rotates the receiver direction, "
+                                 "which receiver.direction: integrate integrates over")
         return self
 
 

@@ -21,7 +21,7 @@ from typing import Literal, Optional
 
 from pydantic import Field, field_validator, model_validator
 
-from fpi_cl.config.solve import (MAX_PATHS, MAX_SEGMENTS, Endpoint, Medium, Smc, Strict, Sweep, _integer,
+from fpi_cl.config.solve import (check_epsilon, check_physical_medium, MAX_PATHS, MAX_SEGMENTS, Endpoint, Medium, Smc, Strict, Sweep, _integer,
                                  config_mapping, parse_solve_config, read_yaml, validate_config)
 from fpi_cl.errors import UserError
 
@@ -108,6 +108,8 @@ class ValidationConfig(Strict):
             raise ValueError("methods: quadrature is for FPI-SW only: add fpi-sw to weights")
         if "fpi-sw" in self.weights and self.medium.sigma_b <= 0.0:
             raise ValueError("medium.sigma_b: must be > 0 for weight: fpi-sw (α = 1/(σ_b μ Δs))")
+        check_epsilon(self.medium, "fpi-rt")
+        check_physical_medium(self.medium, "fpi-rt")
         if self.convergence and self.convergence.weights:
             extra = set(self.convergence.weights) - set(self.weights)
             if extra:

@@ -213,10 +213,13 @@ class WeightSetup:
     log_scale: float          # constant log factor the host applies (Δs^-3, e^{-σ_t S})
     table_error: Optional[float]
     chebyshev: bool = False   # broad part as a Chebyshev series (else a table)
+    warp: float = 0.0         # > 0: the table is uniform in log(1 + t·warp) (weight: physical)
 
     @property
     def defines(self) -> dict:
-        return {"FPI_BROAD_CHEB": CHEB_COEFFS} if self.chebyshev else {}
+        if self.chebyshev:
+            return {"FPI_BROAD_CHEB": CHEB_COEFFS}
+        return {"FPI_BROAD_WARP": 1} if self.warp > 0.0 else {}
 
 
 def check_weight_range(config: SolveConfig, bcs) -> None:
@@ -231,6 +234,14 @@ def check_weight_range(config: SolveConfig, bcs) -> None:
         if alpha > 1e30:
             raise UserError(f"medium: FPI-SW's α = 1/(σ_b μ Δs) = {alpha:.3g} exceeds 1e30 "
                             f"(σ_b {m.sigma_b:g}, μ {m.mu:g}); use a larger σ_b")
+    if config.weight == "physical" and bcs:
+        from fpi_cl.model.physical import POISSON_MEAN_CEILING, poisson_mean
+        m = config.medium
+        mean = poisson_mean(m.sigma_b, max(bc.ds for bc in bcs))
+        if not mean <= POISSON_MEAN_CEILING:
+            raise UserError(f"medium: σ_b Δs = {mean:.3g} scatterings per segment exceeds "
+                            f"{POISSON_MEAN_CEILING:g} (σ_b {m.sigma_b:g}, Δs = S/M up to "
+                            f"{max(bc.ds for bc in bcs):.3g}): use more segments")
     if config.weight != "fpi-rt" or not bcs:
         return
     m = config.medium
@@ -258,11 +269,32 @@ def weight_setup(config: SolveConfig, bc: BoundaryCondition) -> WeightSetup:
         log_scale -= m.sigma_t * bc.arclength      # e^{-σ_t Δs} on each of the M segments
     elif config.weight == "fpi-sw":
         alpha = sw_alpha(m.sigma_b, m.mu, ds)
+    elif config.weight == "physical":
+        return physical_weight_setup(config, bc, log_scale)
     return WeightSetup(table, t_scale, t_last, c0, inv, alpha, log_scale, err, cheb)
+
+
+def physical_weight_setup(config: SolveConfig, bc: BoundaryCondition, log_scale: float) -> WeightSetup:
+    """weight: physical in the kernels' FPI-RT form (docs/method.md §3.5): narrow vMF(1/ε²)
+    with the no-scattering probability in c0, broad from a table warped to HG's width; the
+    segments' e^{−σ_a S} is the host's constant (σ_b is in the Poisson counts)."""
+    from fpi_cl.model.physical import build_physical_table, narrow_constants, poisson_mean
+    m = config.medium
+    mean = poisson_mean(m.sigma_b, bc.ds)
+    table = build_physical_table(mean, m.g, m.epsilon)
+    nc = narrow_constants(mean, m.epsilon)
+    # ε = 0 (forward solver only): no narrow density; exp(c0 - t·inv) with c0 = -inf
+    c0, inv = nc if nc is not None else (-1e30, 0.0)
+    return WeightSetup(table.values, table.v_scale, table.last, c0, inv, 0.0,
+                       log_scale - m.sigma_a * bc.arclength, table.max_error, False, table.warp)
 
 
 def joint_log_weight_fn(config, ws):
     """log W per joint as a function of t = |T' - T|², mirroring the kernel's build."""
+    if config.weight == "physical":
+        from fpi_cl.model.physical import PhysicalTable
+        table = PhysicalTable(ws.table, ws.warp, ws.t_scale, ws.t_last, ws.table_error or 0.0)
+        return lambda t: _log_add(ws.c0 - np.asarray(t) * ws.inv_2eps2, table.log_broad(t))
     if config.weight == "fpi-rt":
         fit = BroadChebyshev(ws.table, ws.table_error) if ws.chebyshev else \
             BroadTable(ws.table, ws.t_scale, ws.t_last, ws.table_error)

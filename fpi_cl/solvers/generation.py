@@ -20,7 +20,8 @@ from fpi_cl.model.weights import WeightSetup, weight_setup
 from fpi_cl.solvers.result import Result, skip_infeasible
 
 
-WEIGHT_CODES = {"unit": 0, "fpi-rt": 1, "fpi-sw": 2}
+# physical has the kernels' FPI-RT form (narrow vMF + a broad table), other constants
+WEIGHT_CODES = {"unit": 0, "fpi-rt": 1, "fpi-sw": 2, "physical": 1}
 ESTIMATOR_CODES = {"measure": 0, "uniform": 1}
 MIDPOINT_CODES = {"bridge": 0, "uniform": 1, "dissertation": 2}
 DEGENERATE_SPAN = 1e-6   # the kernels' SPAN_MIN in float (proposals.clh)
@@ -79,8 +80,9 @@ class SolverHost:
         return args
 
     def weight_args(self, ws: WeightSetup) -> dict:
-        return self.host.weight_args(ws.table, t_scale=ws.t_scale, t_last=ws.t_last, c0=ws.c0,
-                                     inv_2eps2=ws.inv_2eps2, sw_alpha=ws.sw_alpha)
+        return self.host.weight_args(ws.table, u_scale=ws.warp, t_scale=ws.t_scale,
+                                     t_last=ws.t_last, c0=ws.c0, inv_2eps2=ws.inv_2eps2,
+                                     sw_alpha=ws.sw_alpha)
 
 
 class GenerationSolver(SolverHost):

@@ -10,6 +10,7 @@ from fpi_cl.errors import Interrupted, UserError
 from fpi_cl.model.geometry import boundary_conditions
 from fpi_cl.model.weights import check_weight_range
 from fpi_cl.solvers.angles import AngleIntegrationSolver
+from fpi_cl.solvers.forward import ForwardSolver
 from fpi_cl.solvers.frenet import FrenetRootSolver
 from fpi_cl.solvers.generation import GenerationSolver
 from fpi_cl.solvers.perturbation import PerturbationSolver
@@ -22,6 +23,7 @@ SOLVERS = {
     "perturbation": PerturbationSolver,
     "frenet-root-solve": FrenetRootSolver,
     "smc": SmcSolver,
+    "forward": ForwardSolver,
 }
 
 

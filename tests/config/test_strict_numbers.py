@@ -25,13 +25,19 @@ RENDER = dict(segments=10, paths_per_pixel=100, receiver=dict(pixels=[5, 4]),
               batch_paths=512, work_group_size=64)
 VALIDATION = dict(segments=5, sweep=dict(arclength=[12.0], receiver_angle_deg=[0.0]),
                   convergence=dict(paths=[1000, 10000], full=[100000]), smc=dict(runs=2))
+# weight: physical's medium keys (medium.g, medium.refractive_index) are refused with the
+# other weights, so they are walked in a physical solve only.
+PHYSICAL = dict(weight="physical", segments=6, paths=1000, arclength=12.0,
+                medium=dict(g=0.9, refractive_index=1.4, epsilon=0.0))
+PHYSICAL_ONLY = {("medium", "g"), ("medium", "refractive_index")}
 # Each walked in its resolved form, every key present (a required key inside a default
 # block, such as source.position, then has its neighbours).
 KINDS = [(kind, model, parse, parse(doc).model_dump(mode="json"))
          for kind, model, parse, doc in [("solve", SolveConfig, parse_solve_config, SOLVE),
                                          ("render", RenderConfig, parse_render_config, RENDER),
                                          ("validation", ValidationConfig, parse_validation_config,
-                                          VALIDATION)]]
+                                          VALIDATION),
+                                         ("physical", SolveConfig, parse_solve_config, PHYSICAL)]]
 
 NUMBERS = (int, float)
 
@@ -106,6 +112,8 @@ def _set(doc, path, value):
 def _cases():
     for kind, model, parse, doc in KINDS:
         for path, value, index in numeric_fields(model, doc):
+            if (path in PHYSICAL_ONLY) != (kind == "physical"):
+                continue      # the physical solve adds its own keys, the rest walk the others
             yield pytest.param(kind, parse, doc, path, value, index,
                                id=f"{kind}:{'.'.join(map(str, path))}")
 
@@ -119,7 +127,8 @@ def test_the_walk_finds_the_nested_fields():
                      "solve:sweep.arclength", "solve:chain.length", "solve:smc.cess",
                      "render:receiver.pixels", "render:objects.0.radius",
                      "render:objects.1.transform.scale", "render:arclength.max_factor",
-                     "validation:convergence.full", "validation:smc.particles"):
+                     "validation:convergence.full", "validation:smc.particles",
+                     "physical:medium.g", "physical:medium.refractive_index"):
         assert expected in ids, expected
 
 

@@ -1,0 +1,158 @@
+// The forward solver (docs/method.md §5.8) for `weight: physical`: walks drawn forward
+// from the normalised joint kernel (the discrete photon walk itself, so its K factors
+// cancel), closed on the receiver by the last two direction changes, which are solved
+// for on their circle instead of drawn. Mirror and oracle: fpi_cl/reference/forward.py
+// (the derivation, the same names, the same Philox uniforms).
+//
+// Build options: real.clh's, FPI_SEGMENTS (M), FPI_CHUNK, weights.clh's (the full K of
+// the closing joints when ε > 0), and
+//   FPI_PHYS_CLOSURE    0: directions change only where a joint scatters (ε = 0), the
+//                          closing pair is the last two scatterings, weighed by p_HG(g^k);
+//                       1: every joint turns (vMF(1/ε²) when k = 0), the closing pair is
+//                          the last two tangents, weighed by the full K;
+//   FPI_PHYS_INTEGRATE  1: the receiver direction is integrated (n(x_R, S));
+//                       0: it is ω_R, and the last change's output is pinned to it.
+// Draws: stream `stream`, one uniform per joint (its count k, read twice: once to count
+// the changes, once on the walk); stream + 1, two per joint (cos θ, azimuth), then ψ.
+#include "real.clh"
+#include "frame.clh"
+#include "philox.clh"
+#include "vmf.clh"
+#include "physical.clh"
+#include "weights.clh"
+#include "records.clh"
+
+#define LOG_TWO_PI_F R(1.8378770664093453)
+
+typedef struct {
+    real mean;       // σ_b Δs
+    real g;
+    real kappa;      // 1/ε² (unused for FPI_PHYS_CLOSURE 0)
+} PhysicalParams;
+
+inline vec3 forward_turn(vec3 d, realv k, const PhysicalParams *pp, realv u_c, realv u_phi)
+{
+    vec3 hg = hg_sample(d, pow((realv)(pp->g), fmax(k, R(1.0))), u_c, u_phi);
+#if FPI_PHYS_CLOSURE
+    vec3 narrow = vmf_sample(d, (realv)(pp->kappa), u_c, u_phi);
+#else
+    vec3 narrow = d;
+#endif
+    return v3_select(k > R(0.0), hg, narrow);
+}
+
+inline realv log_closing_factor(vec3 x, vec3 y, realv k, const PhysicalParams *pp,
+                                const WeightParams *wp)
+{
+    vec3 e = v3_sub(y, x);
+    realv t = v3_dot(e, e);
+#if FPI_PHYS_CLOSURE
+    return joint_log_weight(wp, t);
+#else
+    return hg_log_pdf(t, pow((realv)(pp->g), fmax(k, R(1.0))));
+#endif
+}
+
+// log of each lane's contribution without the host's Δs^{-3} e^{-σ_a S}; -inf for 0.
+inline realv forward_log_contribution(ulong first, uint key_lo, uint key_hi, uint stream,
+                                      vec3 target, vec3 omega_s, vec3 omega_r,
+                                      const PhysicalParams *pp, const WeightParams *wp)
+{
+    DrawStream counts, dirs;
+    // pass 1: how many direction changes each path has
+    draws_init(&counts, first, key_lo, key_hi, stream);
+    realv changes = (realv)(R(0.0));
+    for (int j = 0; j < FPI_SEGMENTS - 1; ++j) {
+        realv k = poisson_sample(pp->mean, draws_next(&counts));
+#if FPI_PHYS_CLOSURE
+        changes += R(1.0);
+#else
+        changes += k > R(0.0) ? (realv)(R(1.0)) : (realv)(R(0.0));
+#endif
+    }
+#if FPI_PHYS_INTEGRATE
+    realv a_index = changes - R(1.0);
+#else
+    realv a_index = changes - R(2.0);
+#endif
+    realv b_index = a_index + R(1.0);
+    // pass 2: the walk, replaying the counts
+    draws_init(&counts, first, key_lo, key_hi, stream);
+    draws_init(&dirs, first, key_lo, key_hi, stream + 1u);
+    vec3 d = omega_s, known = v3_zero(), before_a = omega_s;
+    realv n_a = (realv)(R(0.0)), n_b = n_a, n_p = n_a, k_a = n_a, k_b = n_a, k_p = n_a;
+    realv seen = n_a;
+    for (int i = 0; i < FPI_SEGMENTS; ++i) {
+        maskv known_run = seen < a_index;
+        known = v3_add(known, v3_select(known_run, d, v3_zero()));
+        n_a += seen == a_index ? (realv)(R(1.0)) : (realv)(R(0.0));
+        n_b += seen == b_index ? (realv)(R(1.0)) : (realv)(R(0.0));
+        n_p += seen > b_index ? (realv)(R(1.0)) : (realv)(R(0.0));
+        if (i == FPI_SEGMENTS - 1)
+            break;
+        realv k = poisson_sample(pp->mean, draws_next(&counts));
+        realv u_c = draws_next(&dirs), u_phi = draws_next(&dirs);
+#if FPI_PHYS_CLOSURE
+        maskv change = MASK_ALL;
+#else
+        maskv change = k > R(0.0);
+#endif
+        realv seen_new = seen + (change ? (realv)(R(1.0)) : (realv)(R(0.0)));
+        maskv forward = change && seen_new < a_index;
+        d = v3_select(forward, forward_turn(d, k, pp, u_c, u_phi), d);
+        maskv at_a = change && seen_new == a_index;
+        before_a = v3_select(at_a, d, before_a);
+        k_a = at_a ? k : k_a;
+        k_b = (change && seen_new == b_index) ? k : k_b;
+        k_p = (change && seen_new == b_index + R(1.0)) ? k : k_p;
+        seen = seen_new;
+    }
+    realv u_psi = draws_next(&dirs);
+    vec3 r = v3_sub(target, known);
+#if !FPI_PHYS_INTEGRATE
+    r = v3_sub(r, v3_scale(n_p, omega_r));
+#endif
+    realv len = v3_length(r);
+    realv na = fmax(n_a, R(1.0)), nb = fmax(n_b, R(1.0)), lsafe = fmax(len, (realv)(REAL_TINY));
+    realv cos_a = (len * len + na * na - nb * nb) / (R(2.0) * na * lsafe);
+    maskv feasible = a_index >= R(1.0) && n_a > R(0.0) && n_b > R(0.0) && fabs(cos_a) < R(1.0)
+                     && len > R(0.0);
+    cos_a = clamp(cos_a, R(-1.0), R(1.0));
+    vec3 axis = axis_of(r, len), e1, e2;
+    frame_basis(axis, &e1, &e2);
+    vec3 a = v3_madd(v3_scale(cos_a, axis), sqrt(R(1.0) - cos_a * cos_a), circle_dir(u_psi, e1, e2));
+    vec3 b = v3_sub(r, v3_scale(na, a));
+    b = v3_scale(R(1.0) / fmax(v3_length(b), (realv)(REAL_TINY)), b);
+    realv lw = LOG_TWO_PI_F - log(na * nb * lsafe)
+             + log_closing_factor(before_a, a, k_a, pp, wp) + log_closing_factor(a, b, k_b, pp, wp);
+#if !FPI_PHYS_INTEGRATE
+    lw += log_closing_factor(b, omega_r, k_p, pp, wp);
+#endif
+    return feasible ? lw : (realv)(-INFINITY);
+}
+
+// Work-item i handles the chunk of FPI_CHUNK consecutive paths [i C, (i + 1) C), as the
+// generation kernel does (generate_kernel.clh), so records merge the same way.
+// target4 = (x_R − x_S)/Δs.
+__kernel void forward(const ulong first_chunk, const ulong n_paths,
+                      const uint key_lo, const uint key_hi, const uint stream,
+                      const real4 target4, const real4 omega_s4, const real4 omega_r4,
+                      const real phys_mean, const real phys_g, const real phys_kappa,
+                      WEIGHT_PARAM_ARGS,
+                      __global double *group_records, __local double *scratch)
+{
+    WeightParams wp = WEIGHT_PARAMS_INIT;
+    PhysicalParams pp = {phys_mean, phys_g, phys_kappa};
+    vec3 target = v3_arg(target4), omega_s = v3_arg(omega_s4), omega_r = v3_arg(omega_r4);
+    Record rec = record_empty();
+    ulong chunk_start = (first_chunk + get_global_id(0)) * FPI_CHUNK;
+    for (int j = 0; j < FPI_CHUNK; j += FPI_LANES) {
+        ulong first = chunk_start + (ulong)j;
+        if (first < n_paths) {
+            realv lw = forward_log_contribution(first, key_lo, key_hi, stream, target,
+                                                omega_s, omega_r, &pp, &wp);
+            record_add_lanes(&rec, lw, first, n_paths);
+        }
+    }
+    group_reduce_store(rec, scratch, group_records);
+}

@@ -1,0 +1,184 @@
+"""The forward solver in numpy (docs/method.md §5.8): the mirror and oracle of
+kernels/forward.cl, function for function and with the same Philox uniforms.
+
+`weight: physical` makes the joint kernel K a normalised transition density, so a walk
+drawn forward from K is the discrete photon walk itself and its K factors cancel. Only the
+end must be forced onto the receiver: the two last direction changes are not drawn but
+solved for. If the two closing directions a, b are held for n_a and n_b segments and must
+carry the rest of the span r (in units of Δs), then
+
+    ∫ dΩ_a dΩ_b δ³(r − n_a a − n_b b) f(a, b) = ∫_0^{2π} dψ f(a(ψ), b(ψ)) / (n_a n_b |r|),
+
+with a on the circle a·r̂ = (|r|² + n_a² − n_b²)/(2 n_a |r|) (feasible for
+|n_a − n_b| < |r| < n_a + n_b) and b = (r − n_a a)/n_b. ψ is uniform, so one path gives
+
+    Δs^{−3} e^{−σ_a S} · 2π/(n_a n_b |r|) · Π_{closing joints} K,
+
+an unbiased estimate of G_M (a fixed receiver direction) or of its angle integral n(x_R, S)
+(`receiver.direction: integrate`). Two ways to choose the closing pair:
+
+- ε = 0 (`closure: scatterings`): K's narrow part is a delta, so directions change only at
+  joints that scatter. The scattering counts k_j ~ Poisson(σ_b Δs) of all joints are drawn
+  first (stream `stream`), then the walk replays them (the same uniforms) and draws the
+  directions of the scatterings before the closing pair from HG(g^{k_j}) (stream + 1, two
+  uniforms per joint, then ψ). The closing joints weigh p_HG(g^{k}) at their drawn k (the
+  Poisson factors cancel). A fixed receiver direction pins the last scattering's output
+  to ω_R (it weighs p_HG(b·ω_R)), and the pair is the two before it. Paths with fewer
+  scatterings (2 with direction integrated, 3 with it fixed) have no density at a point
+  receiver: their end points lie on a point or a surface, and they count 0.
+- ε > 0 (`closure: joints`): every joint turns (vMF(1/ε²) when k = 0), so the closing pair
+  is the last two tangents, weighed with the full K (narrow + broad).
+"""
+from __future__ import annotations
+
+import math
+from dataclasses import dataclass
+
+import numpy as np
+
+from fpi_cl.model.frame import axis_of, dot, frame_basis
+from fpi_cl.model.physical import log_hg, log_joint_physical
+from fpi_cl.reference.philox import DrawStream
+from fpi_cl.reference.render_sampler import circle_dir, norm, vmf_sample
+
+LOG_2PI = math.log(2.0 * math.pi)
+
+
+@dataclass(frozen=True)
+class ForwardCase:
+    """One boundary condition in units of Δs: target = (x_R − x_S)/Δs."""
+    segments: int
+    target: np.ndarray
+    omega_s: np.ndarray
+    omega_r: np.ndarray | None     # None: direction integrated
+    mean: float                    # σ_b Δs
+    g: float
+    eps: float
+
+
+def hg_sample_cos(g, u):
+    """cos θ of an HG(g) deviate by inversion, from ξ = 2u − 1, in a form without the
+    1/g cancellation of the textbook inverse (exact algebra, valid for g in [0, 1)):
+    cos θ = (ξ + g (3 + ξ² + 2 g ξ + g² (ξ² − 1)) / 2) / (1 + g ξ)²."""
+    g = np.asarray(g, dtype=np.float64)
+    xi = 2.0 * np.asarray(u, dtype=np.float64) - 1.0
+    c = (xi + 0.5 * g * (3.0 + xi * xi + 2.0 * g * xi + g * g * (xi * xi - 1.0))) / (1.0 + g * xi) ** 2
+    return np.clip(c, -1.0, 1.0)
+
+
+def poisson_sample(mean: float, u, eps_real: float):
+    """The kernel's poisson_sample: k = #{j : CDF(j) < u}, one CDF sequence for all lanes,
+    stopped where a term no longer changes the CDF in the working precision."""
+    u = np.asarray(u, dtype=np.float64)
+    p = math.exp(-mean)
+    cdf = p
+    k = np.zeros(u.shape, dtype=np.int64)
+    j = 0
+    while np.any(u > cdf):
+        k += u > cdf
+        j += 1
+        p = p * mean / j
+        if p < cdf * eps_real:
+            break
+        cdf = cdf + p
+    return k
+
+
+def turn(d, k, case: ForwardCase, u_c, u_phi):
+    """The direction after a joint with k scatterings: HG(g^k) for k ≥ 1, vMF(1/ε²) (or kept,
+    ε = 0) for k = 0."""
+    gk = np.power(case.g, np.maximum(k, 1).astype(np.float64))
+    c = hg_sample_cos(gk, u_c)
+    s = np.sqrt(np.maximum(0.0, 1.0 - c * c))
+    e1, e2 = frame_basis(d)
+    hg = c[:, None] * d + s[:, None] * circle_dir(u_phi, e1, e2)
+    hg = hg / norm(hg)[:, None]
+    if case.eps > 0.0:
+        narrow = vmf_sample(d, np.full(d.shape[0], 1.0 / case.eps ** 2), u_c, u_phi)
+    else:
+        narrow = d
+    return np.where((k > 0)[:, None], hg, narrow)
+
+
+def log_closing_factor(x, y, k, case: ForwardCase):
+    """log of a closing joint's factor from x to y: p_HG(g^k) (ε = 0) or the full K (ε > 0)."""
+    e = y - x
+    t = dot(e, e)
+    if case.eps > 0.0:
+        return log_joint_physical(t, case.mean, case.g, case.eps)
+    return log_hg(t, np.power(case.g, np.maximum(k, 1).astype(np.float64)))
+
+
+def forward_log_contribution(case: ForwardCase, paths, seed: int, stream: int = 0,
+                             precision: str = "double"):
+    """log of each path's contribution without the constant Δs^{−3} e^{−σ_a S}; −inf for 0."""
+    paths = np.asarray(paths)
+    n = paths.size
+    m = case.segments
+    eps_real = 2.0 ** -53 if precision == "double" else 2.0 ** -24
+    integrate = case.omega_r is None
+    joints_closure = case.eps > 0.0
+    # pass 1: how many direction changes each path has
+    counts = DrawStream(paths, seed, stream, precision)
+    changes = np.zeros(n, dtype=np.int64)
+    for _ in range(m - 1):
+        k = poisson_sample(case.mean, counts.next(), eps_real)
+        changes += 1 if joints_closure else (k > 0)
+    # the closing pair's indices among the changes (1-based), and the pinned one
+    a_index = changes - 1 if integrate else changes - 2
+    b_index = a_index + 1
+    enough = a_index >= 1          # 2 changes (integrated) or 3 (ω_R fixed) at least
+    # pass 2: the walk
+    counts = DrawStream(paths, seed, stream, precision)
+    dirs = DrawStream(paths, seed, stream + 1, precision)
+    d = np.broadcast_to(np.asarray(case.omega_s, float), (n, 3)).copy()
+    known = np.zeros((n, 3))
+    n_a = np.zeros(n)
+    n_b = np.zeros(n)
+    n_p = np.zeros(n)
+    before_a = d.copy()
+    k_a = np.zeros(n, dtype=np.int64)
+    k_b = np.zeros(n, dtype=np.int64)
+    k_p = np.zeros(n, dtype=np.int64)
+    seen = np.zeros(n, dtype=np.int64)
+    for i in range(m):
+        phase = np.where(seen < a_index, 0, np.where(seen == a_index, 1, np.where(seen == b_index, 2, 3)))
+        known += np.where((phase == 0)[:, None], d, 0.0)
+        n_a += phase == 1
+        n_b += phase == 2
+        n_p += phase == 3
+        if i == m - 1:
+            break
+        k = poisson_sample(case.mean, counts.next(), eps_real)
+        u_c, u_phi = dirs.next(), dirs.next()
+        change = np.ones(n, bool) if joints_closure else k > 0
+        seen_new = seen + change
+        forward = change & (seen_new < a_index)
+        d_new = turn(d, k, case, u_c, u_phi)
+        d = np.where(forward[:, None], d_new, d)
+        at_a = change & (seen_new == a_index)
+        before_a = np.where(at_a[:, None], d, before_a)
+        k_a = np.where(at_a, k, k_a)
+        k_b = np.where(change & (seen_new == b_index), k, k_b)
+        k_p = np.where(change & (seen_new == b_index + 1), k, k_p)
+        seen = seen_new
+    u_psi = dirs.next()
+    r = np.asarray(case.target, float) - known
+    if not integrate:
+        r = r - n_p[:, None] * np.asarray(case.omega_r, float)
+    length = norm(r)
+    nb_safe = np.maximum(n_b, 1.0)
+    na_safe = np.maximum(n_a, 1.0)
+    cos_a = (length * length + na_safe * na_safe - nb_safe * nb_safe) / (2.0 * na_safe * np.maximum(length, 1e-300))
+    feasible = enough & (n_a > 0) & (n_b > 0) & (np.abs(cos_a) < 1.0) & (length > 0)
+    cos_a = np.clip(cos_a, -1.0, 1.0)
+    axis = axis_of(r, length)
+    e1, e2 = frame_basis(axis)
+    a = cos_a[:, None] * axis + np.sqrt(1.0 - cos_a * cos_a)[:, None] * circle_dir(u_psi, e1, e2)
+    b = r - na_safe[:, None] * a
+    b = b / np.maximum(norm(b), 1e-300)[:, None]
+    lw = (LOG_2PI - np.log(na_safe * nb_safe * np.maximum(length, 1e-300))
+          + log_closing_factor(before_a, a, k_a, case) + log_closing_factor(a, b, k_b, case))
+    if not integrate:
+        lw = lw + log_closing_factor(b, np.broadcast_to(case.omega_r, b.shape), k_p, case)
+    return np.where(feasible, lw, -np.inf)
