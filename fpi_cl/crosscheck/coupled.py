@@ -1,0 +1,159 @@
+"""The discrete walks and the continuous walk driven by the same photons.
+
+One Poisson process of scatterings (rate σ_b on [0, S_max]) with its HG turns (μ_e, φ_e)
+is drawn per photon. The continuous (RTE) photon turns at the event times τ_e. The discrete
+walk of a placement lumps every event of a cell to the cell's node (placement_nodes): the
+events of a cell are a Poisson count of mean σ_b × (cell length), and k HG(g) turns at one
+point are one HG(g^k) turn, so the lumped photon is, in law, exactly the discrete walk of
+analog.discrete_end_points; the directions it takes are the continuous photon's, only the
+arclengths at which it takes them move. So both end points come from one trajectory, and
+the difference of their tallies has a far smaller variance than either (a paired estimate).
+
+Only the placement "joints" drops events: those in [0, Δs/2) (its first joint is at Δs);
+the photons that have some are turned again without them. Events in the last half cell
+[S − Δs/2, S] map to the end point, where a turn moves nothing.
+"""
+from __future__ import annotations
+
+import math
+import time
+from dataclasses import dataclass
+
+import numpy as np
+
+from fpi_cl.crosscheck.analog import (DEFAULT_CHUNK, Medium, PLACEMENTS, _generator, _regions,
+                                      sample_hg, turn_soa, _renormalise)
+from fpi_cl.errors import UserError
+
+
+def _directions(u0, mu, phi, skip=None):
+    """Directions as 3 arrays (n, E + 1): d_0 = u0, d_e = d_{e−1} turned by (μ_e, φ_e)
+    unless skip."""
+    n, n_events = mu.shape
+    out = np.empty((3, n, n_events + 1))
+    u, v, w = np.full(n, u0[0]), np.full(n, u0[1]), np.full(n, u0[2])
+    out[:, :, 0] = np.asarray(u0)[:, None]
+    for e in range(n_events):
+        nu, nv, nw = turn_soa(u, v, w, mu[:, e], phi[:, e])
+        if skip is not None:
+            s = skip[:, e]
+            nu, nv, nw = np.where(s, u, nu), np.where(s, v, nv), np.where(s, w, nw)
+        u, v, w = nu, nv, nw
+        if e % 8 == 7:
+            u, v, w = _renormalise(u, v, w)
+        out[0, :, e + 1], out[1, :, e + 1], out[2, :, e + 1] = u, v, w
+    return out
+
+
+def node_of_events(tau, path_length, segments, placement):
+    """Arclength of the node each event time is lumped to (S where it cannot move the end
+    point), and a mask of the events the placement drops (only "joints": τ < Δs/2)."""
+    s_total, m = float(path_length), int(segments)
+    ds = s_total / m
+    dropped = None
+    with np.errstate(invalid="ignore"):
+        if placement in ("joints", "trapezoid"):
+            j = np.floor(tau / ds + 0.5)
+            node = np.where(j <= m - 1, j * ds, s_total)
+            if placement == "joints":
+                dropped = j < 1
+                node = np.where(dropped, 0.0, node)
+        elif placement == "joints-scaled":
+            h = s_total / (m - 1)
+            node = (np.floor(tau / h) + 1.0) * ds
+        elif placement == "midpoint":
+            h = s_total / (m - 1)
+            node = (np.floor(tau / h) + 0.5) * h
+        else:
+            raise UserError(f"placement: {placement!r} is not one of {', '.join(PLACEMENTS)}")
+    node = np.where(tau < s_total, node, s_total)
+    return np.minimum(node, s_total), dropped
+
+
+def _end(times, directions, s_total):
+    """End point of a photon that takes directions[k][:, e] from times[e−1] to times[e]."""
+    n = times.shape[0]
+    t = np.empty((n, times.shape[1] + 2))
+    t[:, 0] = 0.0
+    np.minimum(times, s_total, out=t[:, 1:-1])
+    t[:, -1] = s_total
+    lengths = t[:, 1:] - t[:, :-1]
+    return np.stack([(lengths * d).sum(axis=1) for d in directions], axis=1)
+
+
+@dataclass
+class Coupled:
+    """Per region r, path length i and walk c (0: continuous, then `walks` in order):
+    value[r, i, c] = n (1/mm³) with stderr; diff[r, i, c] = n_c − n_continuous with the
+    standard error of the paired difference."""
+    regions: list
+    path_lengths: np.ndarray
+    walks: list                     # [(segments, placement)]
+    value: np.ndarray
+    stderr: np.ndarray
+    diff: np.ndarray
+    diff_stderr: np.ndarray
+    photons: int
+    seconds: float
+
+
+def coupled_density(medium: Medium, receivers, path_lengths, walks, *, photons: int,
+                    seed: int = 0, chunk: int = DEFAULT_CHUNK // 16) -> Coupled:
+    """n over the receiver regions for the continuous walk and the discrete walks
+    `walks` = [(M, placement), ...] at every path length, from the same photons."""
+    if medium.epsilon != 0:
+        raise UserError("coupled walks need epsilon 0 (an unscattered joint keeps its direction)")
+    regions = _regions(receivers, photons)
+    path_lengths = np.sort(np.atleast_1d(np.asarray(path_lengths, float)))
+    s_max = float(path_lengths[-1])
+    n_walks = 1 + len(walks)
+    shape = (len(regions), path_lengths.size, n_walks)
+    sums, squares = np.zeros(shape), np.zeros(shape)
+    dsum, dsq = np.zeros(shape), np.zeros(shape)
+    u0 = np.array([1.0, 0.0, 0.0])
+    start = time.perf_counter()
+    done = c = 0
+    while done < photons:
+        n = min(chunk, photons - done)
+        rng = _generator(seed, 100, c)
+        counts = rng.poisson(medium.sigma_b * s_max, n)
+        n_events = max(int(counts.max()), 1)
+        tau = rng.random((n, n_events)) * s_max
+        # iid times, the first `count` kept: sorted, they are the events of the process
+        tau[np.arange(n_events)[None, :] >= counts[:, None]] = np.inf
+        tau = np.sort(tau, axis=1)
+        mu = sample_hg(rng, medium.g, n * n_events).reshape(n, n_events)
+        phi = 2.0 * np.pi * rng.random((n, n_events))
+        dirs = _directions(u0, mu, phi)
+        for i, s_total in enumerate(path_lengths):
+            ends = [_end(tau, dirs, s_total)]
+            for m, placement in walks:
+                node, dropped = node_of_events(tau, s_total, m, placement)
+                if dropped is not None and dropped.any():
+                    rows = np.flatnonzero(dropped.any(axis=1))
+                    d = dirs.copy()
+                    d[:, rows] = _directions(u0, mu[rows], phi[rows], dropped[rows])
+                    ends.append(_end(node, d, s_total))
+                else:
+                    ends.append(_end(node, dirs, s_total))
+            for r, region in enumerate(regions):
+                hits = np.stack([region.contains(e) for e in ends], axis=1).astype(np.float64)
+                sums[r, i] += hits.sum(axis=0)
+                squares[r, i] += (hits * hits).sum(axis=0)
+                dh = hits - hits[:, :1]
+                dsum[r, i] += dh.sum(axis=0)
+                dsq[r, i] += (dh * dh).sum(axis=0)
+        done += n
+        c += 1
+    weight = np.exp(-medium.sigma_a * path_lengths)[None, :, None]
+    vol = np.array([r.volume for r in regions])[:, None, None]
+
+    def finish(s, q):
+        mean = s / photons
+        var = np.maximum(q / photons - mean * mean, 0.0)
+        return mean * weight / vol, np.sqrt(var / max(photons - 1, 1)) * weight / vol
+
+    value, err = finish(sums, squares)
+    diff, derr = finish(dsum, dsq)
+    return Coupled(regions, path_lengths, list(walks), value, err, diff, derr, photons,
+                   time.perf_counter() - start)
