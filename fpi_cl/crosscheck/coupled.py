@@ -26,6 +26,9 @@ from fpi_cl.crosscheck.analog import (DEFAULT_CHUNK, Medium, PLACEMENTS, _genera
 from fpi_cl.errors import UserError
 
 
+U0 = np.array([1.0, 0.0, 0.0])
+
+
 def _directions(u0, mu, phi, skip=None):
     """Directions as 3 arrays (n, E + 1): d_0 = u0, d_e = d_{e−1} turned by (μ_e, φ_e)
     unless skip."""
@@ -81,6 +84,37 @@ def _end(times, directions, s_total):
     return np.stack([(lengths * d).sum(axis=1) for d in directions], axis=1)
 
 
+def draw_events(rng, medium: Medium, n: int, s_max: float):
+    """The scattering events of n photons on [0, s_max]: sorted times (n, E), padded with
+    inf, their HG cosines and azimuths, and the directions they give (3, n, E + 1)."""
+    counts = rng.poisson(medium.sigma_b * s_max, n)
+    n_events = max(int(counts.max()), 1)
+    tau = rng.random((n, n_events)) * s_max
+    # iid times, the first `count` kept: sorted, they are the events of the process
+    tau[np.arange(n_events)[None, :] >= counts[:, None]] = np.inf
+    tau = np.sort(tau, axis=1)
+    mu = sample_hg(rng, medium.g, n * n_events).reshape(n, n_events)
+    phi = 2.0 * np.pi * rng.random((n, n_events))
+    return tau, mu, phi, _directions(U0, mu, phi)
+
+
+def end_points(events, s_total: float, walks):
+    """End points (n, 3) at path length s_total: the continuous photon's, then those of the
+    discrete walks [(M, placement), ...] driven by the same events."""
+    tau, mu, phi, dirs = events
+    ends = [_end(tau, dirs, s_total)]
+    for m, placement in walks:
+        node, dropped = node_of_events(tau, s_total, m, placement)
+        if dropped is not None and dropped.any():
+            rows = np.flatnonzero(dropped.any(axis=1))
+            d = dirs.copy()
+            d[:, rows] = _directions(U0, mu[rows], phi[rows], dropped[rows])
+            ends.append(_end(node, d, s_total))
+        else:
+            ends.append(_end(node, dirs, s_total))
+    return ends
+
+
 @dataclass
 class Coupled:
     """Per region r, path length i and walk c (0: continuous, then `walks` in order):
@@ -110,32 +144,14 @@ def coupled_density(medium: Medium, receivers, path_lengths, walks, *, photons: 
     shape = (len(regions), path_lengths.size, n_walks)
     sums, squares = np.zeros(shape), np.zeros(shape)
     dsum, dsq = np.zeros(shape), np.zeros(shape)
-    u0 = np.array([1.0, 0.0, 0.0])
     start = time.perf_counter()
     done = c = 0
     while done < photons:
         n = min(chunk, photons - done)
         rng = _generator(seed, 100, c)
-        counts = rng.poisson(medium.sigma_b * s_max, n)
-        n_events = max(int(counts.max()), 1)
-        tau = rng.random((n, n_events)) * s_max
-        # iid times, the first `count` kept: sorted, they are the events of the process
-        tau[np.arange(n_events)[None, :] >= counts[:, None]] = np.inf
-        tau = np.sort(tau, axis=1)
-        mu = sample_hg(rng, medium.g, n * n_events).reshape(n, n_events)
-        phi = 2.0 * np.pi * rng.random((n, n_events))
-        dirs = _directions(u0, mu, phi)
+        events = draw_events(rng, medium, n, s_max)
         for i, s_total in enumerate(path_lengths):
-            ends = [_end(tau, dirs, s_total)]
-            for m, placement in walks:
-                node, dropped = node_of_events(tau, s_total, m, placement)
-                if dropped is not None and dropped.any():
-                    rows = np.flatnonzero(dropped.any(axis=1))
-                    d = dirs.copy()
-                    d[:, rows] = _directions(u0, mu[rows], phi[rows], dropped[rows])
-                    ends.append(_end(node, d, s_total))
-                else:
-                    ends.append(_end(node, dirs, s_total))
+            ends = end_points(events, s_total, walks)
             for r, region in enumerate(regions):
                 hits = np.stack([region.contains(e) for e in ends], axis=1).astype(np.float64)
                 sums[r, i] += hits.sum(axis=0)
