@@ -466,13 +466,10 @@ def continuous_density(medium: Medium, receivers, path_lengths, *, photons: int,
                        chunk: int = DEFAULT_CHUNK) -> Density:
     """n over each receiver region at the path lengths, for the RTE. gate_width > 0 reads
     each photon at a path length drawn uniformly in [S − w/2, S + w/2] (what a time gate
-    of MCX averages over)."""
+    of MCX averages over), independently for every S (the gates may overlap)."""
     import time
     regions = _regions(receivers, photons)
     path_lengths = np.atleast_1d(np.asarray(path_lengths, float))
-    order = np.argsort(path_lengths)
-    if gate_width > 0 and np.any(np.diff(path_lengths[order]) < gate_width):
-        raise UserError("gate_width: the gates must not overlap")
     sums = np.zeros((len(regions), path_lengths.size))
     squares = np.zeros_like(sums)
     start = time.perf_counter()
@@ -480,15 +477,20 @@ def continuous_density(medium: Medium, receivers, path_lengths, *, photons: int,
     while done < photons:
         n = min(chunk, photons - done)
         rng = _generator(seed, 0, c)
-        t = np.tile(path_lengths[order], (n, 1))
+        t = np.tile(path_lengths, (n, 1))
         if gate_width > 0:
             t = t + gate_width * (rng.random(t.shape) - 0.5)
-        ends = continuous_end_points(rng, medium, t)
+        # the walk reads a trajectory at increasing path lengths: sort each row, and put
+        # the end points back in the order of path_lengths (gates may overlap)
+        order = np.argsort(t, axis=1, kind="stable")
+        ends_sorted = continuous_end_points(rng, medium, np.take_along_axis(t, order, axis=1))
+        ends = np.empty_like(ends_sorted)
+        np.put_along_axis(ends, order[:, :, None], ends_sorted, axis=1)
         wgt = np.exp(-medium.sigma_a * t)
         for r, region in enumerate(regions):
             score = np.where(region.contains(ends), wgt, 0.0)
-            sums[r, order] += score.sum(axis=0)
-            squares[r, order] += (score * score).sum(axis=0)
+            sums[r] += score.sum(axis=0)
+            squares[r] += (score * score).sum(axis=0)
         done += n
         c += 1
     value, err = _finish(sums, squares, photons, [r.volume for r in regions])

@@ -102,6 +102,27 @@ def gate_average_attenuation(sigma_a: float, centre: float, width: float) -> flo
     return math.exp(-sigma_a * centre) * math.sinh(x) / x
 
 
+def rte_mean_square_radius(medium: Medium, path_length):
+    """E|x_S − x_0|² of the RTE: 2/a (S − (1 − e^{−aS})/a), a = μs(1 − g)."""
+    a = medium.sigma_b * (1.0 - medium.g)
+    s = np.asarray(path_length, float)
+    return s * s if a == 0 else 2.0 / a * (s + np.expm1(-a * s) / a)
+
+
+def delay_from_spread(medium: Medium, path_lengths, mean_square_radius) -> np.ndarray:
+    """S − S' where the RTE's E|x|² at S' equals the measured one: how late in path length
+    a code books its photons (MCX: about half a voxel, since it books each step to the
+    gate its step ends in). The measurement on voxel centres should have h²/4 taken off
+    (rounding to a centre adds h²/12 per axis)."""
+    a = medium.sigma_b * (1.0 - medium.g)
+    target = np.asarray(mean_square_radius, float)
+    s_read = np.asarray(path_lengths, float).copy()
+    for _ in range(50):                      # Newton: d E|x|²/dS = 2(1 − e^{−aS})/a
+        slope = 2.0 * s_read if a == 0 else -2.0 * np.expm1(-a * s_read) / a
+        s_read = s_read - (rte_mean_square_radius(medium, s_read) - target) / slope
+    return np.asarray(path_lengths, float) - s_read
+
+
 def run_mcx(medium: Medium, receivers, first_gate: float, last_gate: float, *,
             gate_width: float = 1.0, photons: int = 10 ** 6, repeats: int = 4, seed: int = 1,
             voxel: float = 1.0, half_width: float | None = None) -> McxResult:
@@ -136,6 +157,9 @@ def run_mcx(medium: Medium, receivers, first_gate: float, last_gate: float, *,
             raise UserError("receivers: a region reaches outside the MCX cube")
     sums = np.zeros((repeats, len(regions), n_gates))
     totals = np.zeros((repeats, n_gates))
+    second = np.zeros((repeats, n_gates))           # Σ |x|² n dV: the gate's spread
+    x_centres = (np.arange(size) - q) * voxel
+    r2_axis = x_centres ** 2
     start = time.perf_counter()
     for k in range(repeats):
         cfg = {
@@ -171,6 +195,9 @@ def run_mcx(medium: Medium, receivers, first_gate: float, last_gate: float, *,
         n = np.asarray(out["flux"], dtype=np.float64).reshape(size, size, size, -1)[..., :n_gates]
         n = n / speed                                 # 1/(mm² s) → 1/mm³ per unit path length
         totals[k] = n.sum(axis=(0, 1, 2)) * voxel ** 3
+        second[k] = (np.einsum("i,ig->g", r2_axis, n.sum(axis=(1, 2)))
+                     + np.einsum("j,jg->g", r2_axis, n.sum(axis=(0, 2)))
+                     + np.einsum("k,kg->g", r2_axis, n.sum(axis=(0, 1)))) * voxel ** 3
         for r, off in enumerate(offsets):
             sums[k, r] = n[off[:, 0], off[:, 1], off[:, 2]].mean(axis=0)
     value = sums.mean(axis=0)
@@ -180,4 +207,8 @@ def run_mcx(medium: Medium, receivers, first_gate: float, last_gate: float, *,
     return McxResult(regions, centres, gate_width, value, err, totals.mean(axis=0), expected,
                      per_run * repeats, time.perf_counter() - start,
                      {"voxel": voxel, "half_width": q * voxel, "repeats": repeats,
-                      "totals_per_run": totals})
+                      "totals_per_run": totals,
+                      "mean_square_radius": second.sum(axis=0) / totals.sum(axis=0),
+                      "delay": delay_from_spread(medium, centres,
+                                                 second.sum(axis=0) / totals.sum(axis=0)
+                                                 - 0.25 * voxel ** 2)})

@@ -34,35 +34,58 @@ def _pct(x, e):
     return f"{100 * x:+.2f} ± {100 * e:.2f}"
 
 
+def _ratio(num, num_err, den, den_err):
+    q = num / den
+    return float(q - 1.0), float(q * np.hypot(num_err / num, den_err / den))
+
+
 def part_mcx(medium, voxels, photons_mcx, photons_analog, repeats, seed, log):
+    """MCX at each voxel size against the RTE read at the gate (S) and half a voxel
+    earlier (S − h/2, where MCX books its steps), then MCX/RTE(S) − 1 extrapolated
+    linearly in h → 0 from the two voxel sizes."""
     from fpi_cl.crosscheck.mcx import run_mcx
     rows = []
+    timing = {}
     for h in voxels:
         regions = [Region(p, RADIUS, h) for p in RECEIVERS]
         m = run_mcx(medium, regions, PATH_LENGTHS[0], PATH_LENGTHS[-1], gate_width=1.0,
                     photons=photons_mcx, repeats=repeats, seed=seed, voxel=h,
                     half_width=PATH_LENGTHS[-1] + 1.0)
-        a = continuous_density(medium, regions, m.path_lengths, photons=photons_analog,
+        keep = [gi for gi, s in enumerate(m.path_lengths) if np.any(np.isclose(s, PATH_LENGTHS))]
+        read = np.concatenate([m.path_lengths[keep], m.path_lengths[keep] - 0.5 * h])
+        a = continuous_density(medium, regions, read, photons=photons_analog,
                                seed=seed + 7, gate_width=1.0)
+        timing[h] = {"mcx_photons": m.photons, "mcx_seconds": m.seconds,
+                     "analog_photons": a.photons, "analog_seconds": a.seconds}
         log(f"voxel {h} mm: MCX {m.photons} photons in {m.seconds:.0f} s, analog "
-            f"{a.photons} in {a.seconds:.0f} s")
-        for gi, s in enumerate(m.path_lengths):
-            if not np.any(np.isclose(s, PATH_LENGTHS)):
-                continue
+            f"{a.photons} in {a.seconds:.0f} s; delay {np.round(m.extra['delay'], 3)} mm")
+        for j, gi in enumerate(keep):
             for r, p in enumerate(RECEIVERS):
-                rel = m.value[r, gi] / a.value[r, gi] - 1.0
-                err = (m.value[r, gi] / a.value[r, gi]) * np.hypot(
-                    m.stderr[r, gi] / m.value[r, gi], a.stderr[r, gi] / a.value[r, gi])
-                rows.append({"voxel": h, "S": float(s), "receiver": list(p),
-                             "mcx": float(m.value[r, gi]), "mcx_err": float(m.stderr[r, gi]),
-                             "analog": float(a.value[r, gi]),
-                             "analog_err": float(a.stderr[r, gi]),
-                             "rel": float(rel), "rel_err": float(err),
-                             "total": float(m.totals[gi]),
-                             "expected_total": float(m.expected_totals[gi])})
-        rows[-1]["seconds_mcx"] = m.seconds
-        rows[-1]["seconds_analog"] = a.seconds
-    return rows
+                mv, me = m.value[r, gi], m.stderr[r, gi]
+                rel, err = _ratio(mv, me, a.value[r, j], a.stderr[r, j])
+                k = j + len(keep)
+                rel_s, err_s = _ratio(mv, me, a.value[r, k], a.stderr[r, k])
+                rows.append({"voxel": h, "S": float(m.path_lengths[gi]), "receiver": list(p),
+                             "mcx": float(mv), "mcx_err": float(me),
+                             "analog": float(a.value[r, j]), "analog_err": float(a.stderr[r, j]),
+                             "rel": rel, "rel_err": err, "rel_delayed": rel_s,
+                             "rel_delayed_err": err_s, "total": float(m.totals[gi]),
+                             "expected_total": float(m.expected_totals[gi]),
+                             "delay": float(m.extra["delay"][gi])})
+    extrapolated = []
+    if len(voxels) == 2:
+        h1, h2 = voxels
+        for w1 in rows:
+            if w1["voxel"] != h1:
+                continue
+            w2 = next(w for w in rows if w["voxel"] == h2 and w["S"] == w1["S"]
+                      and w["receiver"] == w1["receiver"])
+            # rel(h) = rel(0) + c h through both sizes
+            c1, c2 = h2 / (h2 - h1), -h1 / (h2 - h1)
+            extrapolated.append({"S": w1["S"], "receiver": w1["receiver"],
+                                 "rel": c1 * w1["rel"] + c2 * w2["rel"],
+                                 "rel_err": float(np.hypot(c1 * w1["rel_err"], c2 * w2["rel_err"]))})
+    return rows, extrapolated, timing
 
 
 def part_discrete(medium, photons, seed, log):
@@ -91,18 +114,26 @@ def part_discrete(medium, photons, seed, log):
     return rows, c.seconds
 
 
-def tables(medium, mcx_rows, disc_rows):
+def tables(medium, mcx_rows, mcx_ext, disc_rows):
     out = []
     if mcx_rows:
-        out.append("| voxel (mm) | S (mm) | receiver (mm) | MCX n (1/mm³) | analog n (1/mm³) | "
-                   "MCX/analog − 1 (%) | MCX Σ n dV / e^{−μa S} |")
-        out.append("|---|---|---|---|---|---|---|")
+        out.append("| voxel h (mm) | S (mm) | receiver (mm) | MCX n (1/mm³) | RTE n (1/mm³) | "
+                   "MCX/RTE(S) − 1 (%) | MCX/RTE(S − h/2) − 1 (%) | MCX Σ n dV / e^{−μa S} | "
+                   "MCX delay (mm) |")
+        out.append("|---|---|---|---|---|---|---|---|---|")
         for w in mcx_rows:
             out.append(f"| {w['voxel']} | {w['S']:g} | {tuple(w['receiver'])} | "
                        f"{w['mcx']:.4e} ± {w['mcx_err']:.1e} | "
                        f"{w['analog']:.4e} ± {w['analog_err']:.1e} | "
                        f"{_pct(w['rel'], w['rel_err'])} | "
-                       f"{w['total'] / w['expected_total']:.4f} |")
+                       f"{_pct(w['rel_delayed'], w['rel_delayed_err'])} | "
+                       f"{w['total'] / w['expected_total']:.4f} | {w['delay']:.3f} |")
+        out.append("")
+    if mcx_ext:
+        out.append("| S (mm) | receiver (mm) | MCX/RTE(S) − 1 at h → 0 (%) |")
+        out.append("|---|---|---|")
+        for w in mcx_ext:
+            out.append(f"| {w['S']:g} | {tuple(w['receiver'])} | {_pct(w['rel'], w['rel_err'])} |")
         out.append("")
     if disc_rows:
         head = " | ".join(f"M = {m}" for m in SEGMENTS)
@@ -131,7 +162,7 @@ def main(argv=None):
     ap.add_argument("--seed", type=int, default=1)
     args = ap.parse_args(argv)
     if args.quick:
-        args.mcx_photons = args.analog_photons = args.discrete_photons = 100_000
+        args.mcx_photons = args.analog_photons = args.discrete_photons = 40_000
     medium = Medium(0.005, 1.0, 0.9)
     os.makedirs(args.out, exist_ok=True)
     parts = set(args.parts.split(","))
@@ -143,20 +174,21 @@ def main(argv=None):
     result = {"medium": dict(vars(medium)),
               "receivers": RECEIVERS, "radius_mm": RADIUS, "path_lengths": PATH_LENGTHS,
               "segments": SEGMENTS, "argv": sys.argv[1:]}
-    mcx_rows, disc_rows = [], []
+    mcx_rows, mcx_ext, disc_rows = [], [], []
     if "mcx" in parts:
         voxels = [float(v) for v in args.voxels.split(",")]
-        mcx_rows = part_mcx(medium, voxels, args.mcx_photons, args.analog_photons, 8,
-                            args.seed, log)
-        result["mcx"] = mcx_rows
+        mcx_rows, mcx_ext, timing = part_mcx(medium, voxels, args.mcx_photons,
+                                             args.analog_photons, 8, args.seed, log)
+        result.update({"mcx": mcx_rows, "mcx_extrapolated": mcx_ext, "mcx_timing": timing})
     if "discrete" in parts:
-        disc_rows, _ = part_discrete(medium, args.discrete_photons, args.seed, log)
-        result["discrete"] = disc_rows
+        disc_rows, seconds = part_discrete(medium, args.discrete_photons, args.seed, log)
+        result.update({"discrete": disc_rows, "discrete_seconds": seconds,
+                       "discrete_photons": args.discrete_photons})
     result["seconds"] = time.perf_counter() - start
     tag = "_".join(sorted(parts))
     with open(os.path.join(args.out, f"study_{tag}.json"), "w") as f:
         json.dump(result, f, indent=1)
-    text = tables(medium, mcx_rows, disc_rows)
+    text = tables(medium, mcx_rows, mcx_ext, disc_rows)
     with open(os.path.join(args.out, f"study_{tag}.md"), "w") as f:
         f.write(text)
     print(text)
