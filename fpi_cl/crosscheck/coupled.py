@@ -2,16 +2,13 @@
 
 One Poisson process of scatterings (rate σ_b on [0, S_max]) with its HG turns (μ_e, φ_e)
 is drawn per photon. The continuous (RTE) photon turns at the event times τ_e. The discrete
-walk of a placement lumps every event of a cell to the cell's node (placement_nodes): the
-events of a cell are a Poisson count of mean σ_b × (cell length), and k HG(g) turns at one
-point are one HG(g^k) turn, so the lumped photon is, in law, exactly the discrete walk of
-analog.discrete_end_points; the directions it takes are the continuous photon's, only the
-arclengths at which it takes them move. So both end points come from one trajectory, and
-the difference of their tallies has a far smaller variance than either (a paired estimate).
-
-Only the placement "joints" drops events: those in [0, Δs/2) (its first joint is at Δs);
-the photons that have some are turned again without them. Events in the last half cell
-[S − Δs/2, S] map to the end point, where a turn moves nothing.
+walk of a placement lumps the events of one interval to each node (node_of_events): the
+events of an interval are a Poisson count of mean σ_b × (its length), independent between
+intervals, and k HG(g) turns at one point are one HG(g^k) turn, so the lumped photon is, in
+law, exactly the discrete walk of analog.discrete_end_points; the directions it takes are
+the continuous photon's, only the arclengths at which it takes them move (by less than a
+cell). So both end points come from one trajectory, and the difference of their tallies
+has a smaller variance than either (a paired estimate).
 """
 from __future__ import annotations
 
@@ -29,19 +26,14 @@ from fpi_cl.errors import UserError
 U0 = np.array([1.0, 0.0, 0.0])
 
 
-def _directions(u0, mu, phi, skip=None):
-    """Directions as 3 arrays (n, E + 1): d_0 = u0, d_e = d_{e−1} turned by (μ_e, φ_e)
-    unless skip."""
+def _directions(u0, mu, phi):
+    """Directions as 3 arrays (n, E + 1): d_0 = u0, d_e = d_{e−1} turned by (μ_e, φ_e)."""
     n, n_events = mu.shape
     out = np.empty((3, n, n_events + 1))
     u, v, w = np.full(n, u0[0]), np.full(n, u0[1]), np.full(n, u0[2])
     out[:, :, 0] = np.asarray(u0)[:, None]
     for e in range(n_events):
-        nu, nv, nw = turn_soa(u, v, w, mu[:, e], phi[:, e])
-        if skip is not None:
-            s = skip[:, e]
-            nu, nv, nw = np.where(s, u, nu), np.where(s, v, nv), np.where(s, w, nw)
-        u, v, w = nu, nv, nw
+        u, v, w = turn_soa(u, v, w, mu[:, e], phi[:, e])
         if e % 8 == 7:
             u, v, w = _renormalise(u, v, w)
         out[0, :, e + 1], out[1, :, e + 1], out[2, :, e + 1] = u, v, w
@@ -49,18 +41,24 @@ def _directions(u0, mu, phi, skip=None):
 
 
 def node_of_events(tau, path_length, segments, placement):
-    """Arclength of the node each event time is lumped to (S where it cannot move the end
-    point), and a mask of the events the placement drops (only "joints": τ < Δs/2)."""
+    """Arclength of the node each event time is lumped to (S where a turn cannot move the
+    end point). Any map that sends the events of disjoint intervals of the right lengths
+    to the nodes gives the discrete walk's law; this one moves every event by less than a
+    cell, so the paired end points stay close:
+    joints         [(j − 1)Δs, jΔs) → jΔs for j = 1…M−1 (mean σ_b Δs each), the last
+                   segment's events → S;
+    joints-scaled  [(j − 1)h, jh) → jΔs, h = S/(M − 1);
+    midpoint       [(j − 1)h, jh) → (j − ½)h;
+    trapezoid      [0, Δs/2) → 0, [(j − ½)Δs, (j + ½)Δs) → jΔs, the rest → S."""
     s_total, m = float(path_length), int(segments)
     ds = s_total / m
-    dropped = None
     with np.errstate(invalid="ignore"):
-        if placement in ("joints", "trapezoid"):
+        if placement == "joints":
+            j = np.floor(tau / ds) + 1.0
+            node = np.where(j <= m - 1, j * ds, s_total)
+        elif placement == "trapezoid":
             j = np.floor(tau / ds + 0.5)
             node = np.where(j <= m - 1, j * ds, s_total)
-            if placement == "joints":
-                dropped = j < 1
-                node = np.where(dropped, 0.0, node)
         elif placement == "joints-scaled":
             h = s_total / (m - 1)
             node = (np.floor(tau / h) + 1.0) * ds
@@ -70,7 +68,7 @@ def node_of_events(tau, path_length, segments, placement):
         else:
             raise UserError(f"placement: {placement!r} is not one of {', '.join(PLACEMENTS)}")
     node = np.where(tau < s_total, node, s_total)
-    return np.minimum(node, s_total), dropped
+    return np.minimum(node, s_total)
 
 
 def _end(times, directions, s_total):
@@ -101,18 +99,36 @@ def draw_events(rng, medium: Medium, n: int, s_max: float):
 def end_points(events, s_total: float, walks):
     """End points (n, 3) at path length s_total: the continuous photon's, then those of the
     discrete walks [(M, placement), ...] driven by the same events."""
-    tau, mu, phi, dirs = events
+    tau, _, _, dirs = events
     ends = [_end(tau, dirs, s_total)]
     for m, placement in walks:
-        node, dropped = node_of_events(tau, s_total, m, placement)
-        if dropped is not None and dropped.any():
-            rows = np.flatnonzero(dropped.any(axis=1))
-            d = dirs.copy()
-            d[:, rows] = _directions(U0, mu[rows], phi[rows], dropped[rows])
-            ends.append(_end(node, d, s_total))
-        else:
-            ends.append(_end(node, dirs, s_total))
+        ends.append(_end(node_of_events(tau, s_total, m, placement), dirs, s_total))
     return ends
+
+
+def biweight(points, region) -> np.ndarray:
+    """(1 − d²/R²)² for d < R, d the distance from the receiver in the (x, ρ) half-plane
+    (R = region.radius): a smooth tally. A discrete end point that moves by δ then changes
+    its score by O(δ), where a voxel tally flips 0 ↔ 1, so the paired differences of
+    discrete and continuous walks are far less noisy; n averaged with this weight is as
+    good a functional of n for measuring the discretisation error."""
+    xr, rr = region.axial
+    p = np.asarray(points, float)
+    rho = np.hypot(p[..., 1], p[..., 2])
+    q = ((p[..., 0] - xr) ** 2 + (rho - rr) ** 2) / region.radius ** 2
+    return np.where(q < 1.0, (1.0 - q) ** 2, 0.0)
+
+
+def biweight_volume(region) -> float:
+    """∫ biweight dV: 4πR³·8/105 on the axis, 2πρ_R · πR²/3 (Pappus) for a ring with
+    ρ_R ≥ R."""
+    xr, rr = region.axial
+    r = region.radius
+    if rr == 0.0:
+        return 4.0 * math.pi * r ** 3 * 8.0 / 105.0
+    if rr < r:
+        raise UserError("receivers: a biweight ring needs its distance from the axis >= radius")
+    return 2.0 * math.pi * rr * math.pi * r * r / 3.0
 
 
 @dataclass
@@ -132,9 +148,14 @@ class Coupled:
 
 
 def coupled_density(medium: Medium, receivers, path_lengths, walks, *, photons: int,
-                    seed: int = 0, chunk: int = DEFAULT_CHUNK // 16) -> Coupled:
+                    seed: int = 0, chunk: int = DEFAULT_CHUNK // 16,
+                    kernel: str = "voxels") -> Coupled:
     """n over the receiver regions for the continuous walk and the discrete walks
-    `walks` = [(M, placement), ...] at every path length, from the same photons."""
+    `walks` = [(M, placement), ...] at every path length, from the same photons.
+    kernel "voxels": the region's voxels (as MCX sees it); "biweight": n weighted by
+    biweight() about the receiver, of the region's radius."""
+    if kernel not in ("voxels", "biweight"):
+        raise UserError(f"kernel: {kernel!r} is not voxels or biweight")
     if medium.epsilon != 0:
         raise UserError("coupled walks need epsilon 0 (an unscattered joint keeps its direction)")
     regions = _regions(receivers, photons)
@@ -153,7 +174,10 @@ def coupled_density(medium: Medium, receivers, path_lengths, walks, *, photons: 
         for i, s_total in enumerate(path_lengths):
             ends = end_points(events, s_total, walks)
             for r, region in enumerate(regions):
-                hits = np.stack([region.contains(e) for e in ends], axis=1).astype(np.float64)
+                if kernel == "voxels":
+                    hits = np.stack([region.contains(e) for e in ends], axis=1).astype(np.float64)
+                else:
+                    hits = np.stack([biweight(e, region) for e in ends], axis=1)
                 sums[r, i] += hits.sum(axis=0)
                 squares[r, i] += (hits * hits).sum(axis=0)
                 dh = hits - hits[:, :1]
@@ -162,7 +186,8 @@ def coupled_density(medium: Medium, receivers, path_lengths, walks, *, photons: 
         done += n
         c += 1
     weight = np.exp(-medium.sigma_a * path_lengths)[None, :, None]
-    vol = np.array([r.volume for r in regions])[:, None, None]
+    vol = np.array([r.volume if kernel == "voxels" else biweight_volume(r)
+                    for r in regions])[:, None, None]
 
     def finish(s, q):
         mean = s / photons

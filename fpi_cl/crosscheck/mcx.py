@@ -7,12 +7,17 @@ lost, so the cube is exactly infinite for n(x_R, S) whenever half_width ≥ (S +
 when half_width ≥ S.
 
 Conversion. MCX's default output (outputtype "flux", isnormalized 1) is the fluence rate
-per unit source energy, 1/(mm² s), averaged over each time gate [t, t + dt]. Fluence rate
-is the photon density times its speed v = c/n, so the gate's fluence over the gate's width
-in path length, (flux · dt) / (v · dt) = flux / v, is n averaged over the gate, per mm³
-and per unit of path length... i.e. the density per unit volume of photons at path length
-S, the quantity the analog walks estimate. Path lengths here are in mm, gates in seconds
-(t = n S / c) only inside this module.
+per unit source energy, 1/(mm² s), averaged over each time gate [t, t + dt]. A fluence
+rate is the photon density times the photons' speed v = c/n, so the gate's fluence over
+the gate's width in path length, (flux · dt) / (v · dt) = flux / v, is the density per
+unit volume (1/mm³) of photons at path length S, averaged over the gate: the quantity the
+analog walks estimate. Path lengths are mm everywhere; seconds (t = n S / c) appear only
+in the configuration handed to pmcxcl.
+
+Booking delay (measured, see docs/physical.md): MCX books the path length of each step to
+the gate in which the step ends, so its gate at S holds the photons of about S − h/2 (h
+the voxel side). delay_from_spread measures it from the gate's E|x|² against the RTE's
+closed form; it goes to zero with h.
 
 Errors: the run is split into `repeats` independent runs with seeds seed, seed + 1, …; the
 standard error is their standard deviation over √repeats (the region sums of each run are

@@ -5,10 +5,12 @@ along +x; receivers (9, 0, 0), (10.5, 0, 0) and (5, 5, 0) mm, each a region of v
 within 2 mm (analog.Region: a ball on the axis, a ring off it); S = 20, 24, 28 mm.
 
 Part 1, the conversion: the continuous analog (RTE) against MCX-CL at two voxel sizes,
-gates 1 mm of path length wide (the analog reads each photon at a path length uniform in
-the gate, as the gate averages). Part 2, the discretisation: the discrete walk at M = 66,
-130, 258 for each placement against the continuous analog, paired (coupled.py), and its
-extrapolation in M. Writes JSON and the markdown tables to --out (a folder).
+over the same voxels, gates 1 mm of path length wide (the analog reads each photon at a
+path length uniform in the gate, as the gate averages), at S and at S − h/2 (MCX's
+booking delay). Part 2, the discretisation: the discrete walk at M = 66, 130, 258 for each
+placement against the continuous analog, paired (coupled.py), with n weighted by a
+biweight of radius 2 mm about the receiver, and its extrapolation in M. Writes JSON and
+the markdown tables to --out (a folder).
 """
 from __future__ import annotations
 
@@ -91,7 +93,8 @@ def part_mcx(medium, voxels, photons_mcx, photons_analog, repeats, seed, log):
 def part_discrete(medium, photons, seed, log):
     walks = [(m, p) for p in PLACEMENTS for m in SEGMENTS]
     regions = [Region(p, RADIUS, 0.5) for p in RECEIVERS]
-    c = coupled_density(medium, regions, PATH_LENGTHS, walks, photons=photons, seed=seed)
+    c = coupled_density(medium, regions, PATH_LENGTHS, walks, photons=photons, seed=seed,
+                        kernel="biweight")
     log(f"discrete walks: {c.photons} photons x {len(walks)} walks x {len(PATH_LENGTHS)} "
         f"path lengths in {c.seconds:.0f} s")
     rows = []

@@ -213,3 +213,17 @@ def test_bad_input_is_one_clear_error():
         Medium(0.0, 1.0, 1.0)
     with pytest.raises(UserError, match="segments"):
         analog.placement_nodes(10.0, 1, 1.0, "midpoint")
+
+
+@pytest.mark.parametrize("position", [(9.0, 0.0, 0.0), (5.0, 3.0, 4.0)])
+def test_biweight_volume_is_its_integral(position):
+    region = Region(position, 2.0, 0.5)
+    h = 0.1
+    x = np.arange(-2.2, 2.2, h) + h / 2
+    yz = np.arange(-7.6, 7.6, h) + h / 2
+    y, z = np.meshgrid(yz, yz, indexing="ij")
+    rows = []
+    for xi in x + position[0]:           # slab by slab, to keep memory small
+        pts = np.stack([np.full(y.shape, xi), y, z], axis=-1)
+        rows.append(coupled.biweight(pts, region).sum())
+    assert sum(rows) * h ** 3 == pytest.approx(coupled.biweight_volume(region), rel=3e-3)
