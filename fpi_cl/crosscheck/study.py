@@ -163,10 +163,13 @@ def main(argv=None):
     ap.add_argument("--discrete-photons", type=int, default=2_000_000)
     ap.add_argument("--voxels", default="1,0.5")
     ap.add_argument("--seed", type=int, default=1)
+    ap.add_argument("--sigma-a", type=float, default=0.005, help="μa, 1/mm")
+    ap.add_argument("--sigma-b", type=float, default=1.0, help="μs, 1/mm")
+    ap.add_argument("--g", type=float, default=0.9, help="HG anisotropy")
     args = ap.parse_args(argv)
     if args.quick:
         args.mcx_photons = args.analog_photons = args.discrete_photons = 40_000
-    medium = Medium(0.005, 1.0, 0.9)
+    medium = Medium(args.sigma_a, args.sigma_b, args.g)
     os.makedirs(args.out, exist_ok=True)
     parts = set(args.parts.split(","))
 
