@@ -37,6 +37,8 @@ def _pct(x, e):
 
 
 def _ratio(num, num_err, den, den_err):
+    if not (num > 0 and den > 0):          # an empty region (a receiver out of reach)
+        return float("nan"), float("nan")
     q = num / den
     return float(q - 1.0), float(q * np.hypot(num_err / num, den_err / den))
 
@@ -107,10 +109,12 @@ def part_discrete(medium, photons, seed, log):
                 rel, err = [], []
                 for m in SEGMENTS:
                     k = 1 + walks.index((m, placement))
-                    rel.append(float(c.diff[r, i, k] / base))
-                    err.append(float(c.diff_stderr[r, i, k] / base))
+                    with np.errstate(invalid="ignore", divide="ignore"):    # empty regions
+                        rel.append(float(c.diff[r, i, k] / base))
+                        err.append(float(c.diff_stderr[r, i, k] / base))
                 # the relative differences are linear in the walks' values: extrapolate them
-                ext, ext_err = richardson(rel, err, SEGMENTS, ORDER[placement])
+                with np.errstate(invalid="ignore"):
+                    ext, ext_err = richardson(rel, err, SEGMENTS, ORDER[placement])
                 row["walks"][placement] = {"rel": rel, "rel_err": err, "extrapolated": ext,
                                            "extrapolated_err": ext_err}
             rows.append(row)
