@@ -150,6 +150,18 @@ class LazyProgress:
 device_option = click.option("--device", "device_spec", metavar="D",
                              help="Index from `fpi-cl devices` or a name substring.")
 
+# `--device` where a run can be split: also `all` or a list (docs/cluster.md).
+devices_option = click.option("--device", "device_spec", metavar="D",
+                              help="Index from `fpi-cl devices` or a name substring; `all` or a "
+                                   "list (0,2) splits the run over several devices of one kind "
+                                   "(the same numbers).")
+
+# `--scheduler ADDRESS`: the run's tasks go to a Dask cluster (docs/cluster.md).
+scheduler_option = click.option("--scheduler", metavar="ADDRESS",
+                                help="Run on a Dask cluster: a scheduler address "
+                                     "(tcp://host:8786), a scheduler file (.json), or local:N "
+                                     "for N local worker processes (needs fpi-cl[dask]).")
+
 
 def seed_option(source: str = "config"):
     """`--seed S`, the Philox key; `source` names what it overrides ("config" or "configs")."""

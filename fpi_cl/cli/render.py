@@ -7,8 +7,8 @@ import math
 import click
 
 from fpi_cl.config.solve import MAX_PATHS
-from fpi_cl.cli.common import (EXIT_INTERRUPTED, Count, LazyProgress, device_option,
-                               out_dir_option, seed_option, set_option)
+from fpi_cl.cli.common import (EXIT_INTERRUPTED, Count, LazyProgress, devices_option,
+                               out_dir_option, scheduler_option, seed_option, set_option)
 from fpi_cl.errors import UserError
 
 
@@ -33,7 +33,8 @@ def _grid_name(ctx, param, value):
 
 @click.command("render")
 @click.argument("configs", nargs=-1, required=True, metavar="CONFIG...")
-@device_option
+@devices_option
+@scheduler_option
 @out_dir_option("renders", "Directory for NAME.exr, NAME.png, NAME_error.exr, NAME.json (made if missing).")
 @click.option("--paths-per-pixel", type=Count(2, MAX_PATHS), help="Paths per pixel, at least 2 (overrides the configs).")
 @seed_option("configs")
@@ -42,7 +43,8 @@ def _grid_name(ctx, param, value):
                    "(at least one pass) and write the passes done.")
 @set_option
 @click.pass_context
-def render_command(ctx, configs, device_spec, out_dir, paths_per_pixel, seed, time_limit, settings):
+def render_command(ctx, configs, device_spec, scheduler, out_dir, paths_per_pixel, seed, time_limit,
+                   settings):
     """Render the scenes of the YAML CONFIGs: a beam emitter, an image-plane receiver and
     volumes (spheres, OpenVDB grids). Every config is checked before the first render
     starts. Samples are added to every pixel in passes: Ctrl-C keeps the renders that
@@ -68,8 +70,16 @@ def render_command(ctx, configs, device_spec, out_dir, paths_per_pixel, seed, ti
             target = out / f"{sc.config.output.name}{suffix}"
             if target.is_dir():
                 raise UserError(f"{sc.source}: output.name: {target} is a directory")
-    dev = open_device(device_spec)
-    for sc in scenes:      # every scene must fit this device before the first one renders
+    from fpi_cl.distributed import open_pool, render_scene as pool_render_scene
+    pool = open_pool(device_spec, scheduler)     # None: one device, as before
+    if pool is not None:
+        ctx.call_on_close(pool.close)
+        # Workers' devices are checked as they build; a device list is one kind: its first.
+        dev = pool.devices[0] if pool.in_process else None
+        render_scene = lambda sc, _dev, *a: pool_render_scene(sc, pool, *a)   # noqa: E731
+    else:
+        dev = open_device(device_spec)
+    for sc in scenes if dev is not None else ():   # every scene must fit before the first renders
         try:
             check_device_memory(sc.media, dev, np.float64 if sc.config.precision == "double" else np.float32)
         except UserError as err:

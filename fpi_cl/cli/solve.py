@@ -4,8 +4,8 @@ from __future__ import annotations
 import click
 
 from fpi_cl.config.solve import MAX_PATHS
-from fpi_cl.cli.common import (EXIT_INTERRUPTED, Count, LazyProgress, device_option, interrupts_deferred,
-                               out_file_option, seed_option, set_option)
+from fpi_cl.cli.common import (EXIT_INTERRUPTED, Count, LazyProgress, devices_option, interrupts_deferred,
+                               out_file_option, scheduler_option, seed_option, set_option)
 from fpi_cl.errors import Interrupted, UserError
 
 
@@ -21,7 +21,8 @@ def _emit(text: str, out, what: str = "") -> None:
 
 @click.command()
 @click.argument("config", metavar="CONFIG")
-@device_option
+@devices_option
+@scheduler_option
 @click.option("--paths", type=Count(1, MAX_PATHS), help="Paths per boundary condition (overrides the config).")
 @seed_option("config")
 @out_file_option("Write the results to FILE (atomically) instead of stdout.")
@@ -29,7 +30,7 @@ def _emit(text: str, out, what: str = "") -> None:
               show_default=True)
 @set_option
 @click.pass_context
-def solve(ctx, config, device_spec, paths, seed, out, fmt, settings):
+def solve(ctx, config, device_spec, scheduler, paths, seed, out, fmt, settings):
     """Evaluate G_M for every boundary condition of the YAML CONFIG."""
     from fpi_cl.config.solve import load_solve_config, parse_solve_config
     from fpi_cl.device.opencl import open_device
@@ -51,6 +52,7 @@ def solve(ctx, config, device_spec, paths, seed, out, fmt, settings):
     n_bc = len(boundary_conditions(cfg))
 
     def render(results, dev, **extra):
+        extra = {**getattr(dev, "provenance_extra", {}), **extra}    # a split run says how
         if fmt == "json":
             return format_json(results, swept, provenance(cfg, dev, clock, config, **extra))
         if fmt == "csv":
@@ -58,10 +60,16 @@ def solve(ctx, config, device_spec, paths, seed, out, fmt, settings):
         return format_table(results, cfg, dev.label if dev is not None else None)
 
     progress = LazyProgress(n_bc * cfg.paths, f"solving {n_bc} condition{'s' * (n_bc != 1)}")
-    dev = None
+    dev = pool = None
     try:
-        dev = open_device(device_spec)
-        results = run_solve(cfg, device=dev, progress=progress)
+        from fpi_cl.distributed import open_pool, solve as pool_solve
+        pool = open_pool(device_spec, scheduler)     # None: one device, as before
+        if pool is not None:
+            dev = pool
+            results = pool_solve(cfg, pool, progress=progress)
+        else:
+            dev = open_device(device_spec)
+            results = run_solve(cfg, device=dev, progress=progress)
     except (Interrupted, KeyboardInterrupt) as err:
         with interrupts_deferred():          # a burst of Ctrl-C keeps what finished
             progress.close()
@@ -75,6 +83,8 @@ def solve(ctx, config, device_spec, paths, seed, out, fmt, settings):
         ctx.exit(EXIT_INTERRUPTED)
     finally:
         progress.close()
+        if pool is not None:
+            pool.close()
     with interrupts_deferred() as caught:
         _emit(render(results, dev), out, f"{len(results)} results")
     if caught:

@@ -174,7 +174,7 @@ class Reduction:
 
 def reduce_rows(host: KernelHost, kernel: NamedKernel, args: dict, *, rows: int, row_items: int,
                 row_samples: int, group: int, size: AdaptiveSize, total_items: Optional[int] = None,
-                first_arg: str = "first_item",
+                first_arg: str = "first_item", first_row: int = 0,
                 progress: Optional[Callable[[int], None]] = None) -> Reduction:
     """Run `kernel` over `rows` rows of `row_items` work-items (a power of two, >= group),
     item i of row r being flat item r * row_items + i, and return each row's record.
@@ -183,6 +183,9 @@ def reduce_rows(host: KernelHost, kernel: NamedKernel, args: dict, *, rows: int,
     work-group to `group_records` and uses `scratch` (a record per work-item). Items past
     `total_items` (default: all rows) are not launched; a row cut short there is the
     canonical tree padded with empty records. `row_samples`: samples per row (progress).
+    `first_row`: the rows are rows first_row.. of a larger space (a tile of pixels, one
+    device's share): the kernel sees their flat items, and as rows are power-of-two blocks
+    the launches keep the same alignment, so each row's record has the same bits.
     """
     cl = host.cl
     total = rows * row_items if total_items is None else total_items
@@ -203,7 +206,8 @@ def reduce_rows(host: KernelHost, kernel: NamedKernel, args: dict, *, rows: int,
         align = pos & -pos if pos else MAX_LAUNCH_ITEMS
         n = max(group, min(size.value, align, pow2_at_least(total - pos), MAX_LAUNCH_ITEMS))
         t0 = time.perf_counter()
-        evt = kernel(n, group, **args, **{first_arg: pos}, group_records=out, scratch=scratch)
+        evt = kernel(n, group, **args, **{first_arg: first_row * row_items + pos},
+                     group_records=out, scratch=scratch)
         groups = np.empty((n // group, records.WORDS))
         host.read(groups, out, wait_for=[evt])
         kernel_ns += evt.profile.end - evt.profile.start

@@ -83,6 +83,39 @@ def select_device(spec=None):
     return devices[0][1]
 
 
+def is_device_list(spec) -> bool:
+    """A --device that names several devices: `all` or a comma-separated list."""
+    return spec is not None and (str(spec).strip().lower() == "all" or "," in str(spec))
+
+
+def select_devices(spec=None) -> list:
+    """The devices of a --device: `all` (every device of the kind chosen without
+    --device: the same name and platform), a list `0,2` (each item an index or a name
+    substring; an index may repeat, which opens it twice: two contexts and queues on one
+    device), or one device. A list may not mix kinds of device, as results are
+    bit-identical only on one kind."""
+    if not is_device_list(spec):
+        return [select_device(spec)]
+    text = str(spec).strip()
+    if text.lower() == "all":
+        first = select_device(None)
+        chosen = [d for _, d in all_devices() if _kind(d) == _kind(first)]
+    else:
+        parts = [p.strip() for p in text.split(",")]
+        if not all(parts):
+            raise UserError(f"--device: '{text}' has an empty item (give e.g. 0,1 or all)")
+        chosen = [select_device(p) for p in parts]
+    kinds = sorted({device_label(d) for d in chosen})
+    if len(kinds) > 1:
+        raise UserError(f"--device: '{text}' mixes kinds of device ({'; '.join(kinds)}): results "
+                        "are bit-identical only on one kind, so list devices of one kind")
+    return chosen
+
+
+def _kind(device) -> tuple:
+    return (device.name.strip(), device.platform.name.strip())
+
+
 def device_label(device) -> str:
     return f"{device.name.strip()} ({device.platform.name.strip()})"
 
@@ -142,4 +175,11 @@ class Device:
 
 
 def open_device(spec=None) -> Device:
+    if is_device_list(spec):
+        raise UserError(f"--device: this command runs on one device (got '{spec}')")
     return Device(select_device(spec))
+
+
+def open_devices(spec=None) -> list[Device]:
+    """A context and queue for each device of a --device (select_devices)."""
+    return [Device(d) for d in select_devices(spec)]

@@ -319,9 +319,38 @@ class Renderer:
         """(items per pass, passes that hold samples). Every pixel owns a power-of-two
         block of items; a pass is an aligned power-of-two part of each block, at most PASSES
         of them, and passes past the last sample hold only empty records (not run)."""
-        spp = self.config.paths_per_pixel
-        per_pass = max(1, pow2_at_least(-(-spp // CHUNK)) // PASSES)
-        return per_pass, -(-spp // (per_pass * CHUNK))
+        return pass_plan(self.config.paths_per_pixel)
+
+    def _pass_launch(self, end_pixel: int):
+        """(kernel, work-group size, arguments) of the passes over pixels before end_pixel."""
+        c = self.config
+        per_pass, _ = self.pass_plan()
+        kernel = self.kernel("render")
+        group = min(self.host.work_group(kernel, c.work_group_size), per_pass)
+        args = {"n_pixels": end_pixel, "items_log2": per_pass.bit_length() - 1,
+                "spp": c.paths_per_pixel, **seed_args(c.seed), **self.plane_args(),
+                **self.scene_args(), **self.media_args(), **self.weight_args()}
+        return kernel, group, args
+
+    def tile_pass(self, k: int, first_pixel: int, count: int,
+                  progress: Optional[Callable[[int], None]] = None):
+        """Pass k of pixels first_pixel..first_pixel+count-1 alone (one task of a render
+        spread over devices or workers): the same rows, bit for bit, as run()'s pass k."""
+        c = self.config
+        per_pass, _ = self.pass_plan()
+        kernel, group, args = self._pass_launch(first_pixel + count)
+        first_sample = k * per_pass * CHUNK
+        return reduce_rows(self.host, kernel, {**args, "pass_first_item": k * per_pass},
+                           rows=count, row_items=per_pass, first_row=first_pixel,
+                           row_samples=min(c.paths_per_pixel - first_sample, per_pass * CHUNK),
+                           group=group, size=self._tile_size(group), progress=progress)
+
+    def _tile_size(self, group: int):
+        # One adaptive launch size for all of this renderer's tiles: each starts where the
+        # last one left it instead of small again (sizes never change the bits).
+        if getattr(self, "_tile_launch", None) is None:
+            self._tile_launch = first_launch_items(self.config.batch_paths, group)
+        return self._tile_launch
 
     def run(self, progress: Optional[Callable[[int], None]] = None,
             time_limit: Optional[float] = None) -> RenderResult:
@@ -337,12 +366,8 @@ class Renderer:
         c = self.config
         spp, n_pix = c.paths_per_pixel, self.plane.n_pixels
         per_pass, passes = self.pass_plan()
-        kernel = self.kernel("render")
-        group = min(self.host.work_group(kernel, c.work_group_size), per_pass)
+        kernel, group, args = self._pass_launch(n_pix)
         size = first_launch_items(c.batch_paths, group)
-        args = {"n_pixels": n_pix, "items_log2": per_pass.bit_length() - 1, "spp": spp,
-                **seed_args(c.seed), **self.plane_args(), **self.scene_args(),
-                **self.media_args(), **self.weight_args()}
         folded = logsum.PairwiseStream()
         done, interrupted, seconds, kernel_seconds = 0, None, 0.0, 0.0
         start = time.perf_counter()
@@ -373,6 +398,12 @@ class Renderer:
                             "paths_per_pixel_done": min(spp, done * per_pass * CHUNK)},
                  "interrupted": interrupted}
         return RenderResult(c, records, est, self.device.label, timings, dict(self.weights), extra)
+
+
+def pass_plan(spp: int) -> tuple[int, int]:
+    """Renderer.pass_plan for `spp` paths per pixel (what a split render needs to know)."""
+    per_pass = max(1, pow2_at_least(-(-spp // CHUNK)) // PASSES)
+    return per_pass, -(-spp // (per_pass * CHUNK))
 
 
 @dataclass(frozen=True)

@@ -1,0 +1,180 @@
+"""Solves and renders split into tasks over a pool (several devices, or a Dask cluster),
+merged in the canonical order.
+
+Why the bits do not change: a solve's boundary conditions are independent (a solver's
+result for one depends on the config, the seed and that condition only), and a render's
+pixels are independent rows of its reduction whose passes fold in pass order
+(docs/method.md §4). A task is a condition, or one pass of a tile of pixels; the driver
+puts each result in its place whatever order they arrive in, keeps the first copy of a
+result that arrives twice, and folds passes as Renderer.run does.
+
+Ctrl-C cancels the tasks not yet finished and keeps what has: the finished conditions
+(Interrupted), or the render's passes that every tile has finished.
+"""
+from __future__ import annotations
+
+import time
+from pathlib import Path
+from typing import Callable, Optional
+
+import numpy as np
+
+from fpi_cl.errors import Interrupted
+from fpi_cl.distributed import tasks
+from fpi_cl.model import records as logsum
+
+
+def _collect(pool, futures: dict, on_result) -> None:
+    """Feed each finished future's value to on_result(key, value), in the order they
+    finish; on any exception (Ctrl-C included) cancel the rest, then re-raise."""
+    try:
+        for fut in pool.as_completed(futures):
+            on_result(futures[fut], fut.result())
+    except BaseException:
+        pool.cancel(futures)
+        # Tasks that finished while we were stopping still count.
+        for fut, key in futures.items():
+            try:
+                if fut.done() and not fut.cancelled():
+                    on_result(key, fut.result(timeout=0))
+            except BaseException:     # noqa: BLE001 (a failed or lost task: not a result)
+                pass
+        raise
+
+
+def solve(config, pool, progress: Optional[Callable[[int], None]] = None) -> list:
+    """The results of `config` (a SolveConfig, a dict or a YAML path) for every boundary
+    condition, one task each: the same list as fpi_cl.solvers.registry.solve on one device
+    of the pool's kind. Raises Interrupted on Ctrl-C with the finished conditions' results
+    (in condition order)."""
+    from fpi_cl.model.geometry import boundary_conditions
+    from fpi_cl.model.weights import check_weight_range
+    from fpi_cl.solvers.registry import as_config
+    cfg = as_config(config)
+    bcs = boundary_conditions(cfg)
+    check_weight_range(cfg, bcs)
+    live = pool.progress(progress)
+    spec = getattr(pool, "device_spec", None)
+    futures = {pool.submit(tasks.solve_task, cfg, i, spec, live, priority=-i): i
+               for i in range(len(bcs))}
+    results, labels = {}, set()
+
+    def on_result(i, value):
+        _, result, label = value
+        if i in results:
+            return
+        results[i] = result
+        labels.add(label)
+        if live is None and progress is not None:
+            progress(cfg.paths)
+    try:
+        _collect(pool, futures, on_result)
+    except KeyboardInterrupt:
+        raise Interrupted([results[i] for i in sorted(results)]) from None
+    _note_devices(pool, labels)
+    return [results[i] for i in range(len(bcs))]
+
+
+def _note_devices(pool, labels) -> None:
+    """Record the devices the tasks ran on; warn when they differ in kind, as the numbers
+    are then those of a mixture (each condition or tile has the bits of its device)."""
+    pool.device_labels = sorted(labels)
+    if len(pool.device_labels) > 1:
+        import warnings
+        warnings.warn("the workers ran on different kinds of device ("
+                      + "; ".join(pool.device_labels) + "): the numbers are not those of one "
+                      "device kind's run", RuntimeWarning, stacklevel=3)
+
+
+def tiles(n_pixels: int, workers: int) -> list[tuple[int, int]]:
+    """(first pixel, count) of a render's tiles: powers of two of pixels (so no launch runs
+    past its tile), about four per worker so that a slow one does not hold up a pass."""
+    size = logsum.pow2_at_most(max(1, n_pixels // max(1, 4 * workers)))
+    return [(p, min(size, n_pixels - p)) for p in range(0, n_pixels, size)]
+
+
+def render(scene, pool, progress: Optional[Callable[[int], None]] = None,
+           time_limit: Optional[float] = None):
+    """Render a PreparedScene over the pool, pass by pass and tile by tile: the RenderResult
+    of Renderer.run on one device of the pool's kind, bit for bit. Ctrl-C or the time limit
+    (checked as each pass completes) keeps the passes every tile has finished (`interrupted`
+    as in Renderer.run); Ctrl-C before the first pass is complete raises KeyboardInterrupt."""
+    from fpi_cl.config.scene import ImagePlane
+    from fpi_cl.model.records import CHUNK
+    from fpi_cl.render.renderer import PixelEstimates, RenderResult, pass_plan
+    cfg = scene.config
+    base = str(Path(scene.source).resolve().parent) if scene.source else "."
+    plane = ImagePlane(cfg.receiver)
+    n_pix, spp = plane.n_pixels, cfg.paths_per_pixel
+    per_pass, passes = pass_plan(spp)
+    parts = tiles(n_pix, pool.workers)
+    live = pool.progress(progress)
+    spec = getattr(pool, "device_spec", None)
+    media = scene.media if pool.in_process else None
+    futures = {}
+    for k in range(passes):       # pass-major: the first passes finish first
+        for t, (first, count) in enumerate(parts):
+            futures[pool.submit(tasks.render_task, cfg, base, k, first, count, spec, media, live,
+                                priority=-(k * len(parts) + t))] = (k, t)
+    got = [dict() for _ in range(passes)]
+    info = {"kernel": 0.0, "setup": 0.0, "build": 0.0, "weights": None, "devices": set()}
+    start = time.perf_counter()
+    state = {"complete": 0, "stop": None}
+
+    class _Stop(Exception):
+        pass
+
+    def on_result(key, value):
+        k, t = key
+        if t in got[k]:
+            return
+        got[k][t] = value["records"]
+        info["kernel"] += value["kernel"]
+        info["setup"] = max(info["setup"], value["setup"])
+        info["build"] = max(info["build"], value["build"])
+        info["weights"] = info["weights"] or value["weights"]
+        info["devices"].add(value["device"])
+        if live is None and progress is not None:
+            first, count = parts[t]
+            progress(count * min(spp - k * per_pass * CHUNK, per_pass * CHUNK))
+        while state["complete"] < passes and len(got[state["complete"]]) == len(parts):
+            state["complete"] += 1
+        done = state["complete"]
+        if (state["stop"] is None and time_limit is not None and 0 < done < passes
+                and (time.perf_counter() - start) * (done + 1) / done > time_limit):
+            state["stop"] = "time limit"
+            raise _Stop()
+    interrupted = None
+    try:
+        _collect(pool, futures, on_result)
+    except _Stop:
+        interrupted = state["stop"]
+    except KeyboardInterrupt:
+        if not state["complete"]:
+            raise
+        interrupted = "ctrl-c"
+    done = state["complete"]
+    folded = logsum.PairwiseStream()
+    for k in range(done):
+        folded.push(np.concatenate([got[k][t] for t in range(len(parts))]), 0)
+    recs = folded.total()
+    seconds = {"setup": info["setup"], "build": info["build"],
+               "render": time.perf_counter() - start, "kernel": info["kernel"]}
+    est = PixelEstimates.from_records(recs, (plane.rows, plane.columns))
+    extra = {"passes": {"done": done, "planned": passes,
+                        "paths_per_pixel_done": min(spp, done * per_pass * CHUNK)},
+             "interrupted": interrupted}
+    _note_devices(pool, info["devices"])
+    return RenderResult(cfg, recs, est, pool.label, seconds, dict(info["weights"] or {}), extra)
+
+
+def render_scene(scene, pool, out_dir, progress=None, time_limit=None):
+    """fpi_cl.render.renderer.render_scene over a pool: render, then write the image set."""
+    from fpi_cl.io.images import write_render
+    from fpi_cl.render.renderer import summary_line
+    result = render(scene, pool, progress, time_limit)
+    t0 = time.perf_counter()
+    files = write_render(out_dir, scene.config.output.name, result.log10, result.rel_stderr,
+                         result.sidecar(scene.source))
+    result.seconds["write"] = time.perf_counter() - t0
+    return files, summary_line(result), result
