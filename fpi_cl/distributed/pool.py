@@ -94,7 +94,7 @@ class DaskPool:
                 n = _worker_count(text)
                 import logging
                 self._cluster = distributed.LocalCluster(
-                    n_workers=n, threads_per_worker=1, processes=True, dashboard_address=None,
+                    n_workers=n, threads_per_worker=1, processes=True, dashboard_address=":0",
                     silence_logs=logging.ERROR)
                 self.client = distributed.Client(self._cluster)
             elif text.endswith(".json"):
