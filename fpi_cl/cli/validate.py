@@ -6,8 +6,9 @@ import shlex
 import click
 
 from fpi_cl.config.solve import MAX_PATHS
-from fpi_cl.cli.common import (EXIT_INTERRUPTED, Count, LazyProgress, device_option, interrupts_deferred,
-                               out_dir_option, require_matplotlib, seed_option, set_option)
+from fpi_cl.cli.common import (EXIT_INTERRUPTED, Count, LazyProgress, devices_option, interrupts_deferred,
+                               out_dir_option, require_matplotlib, scheduler_option, seed_option,
+                               set_option)
 from fpi_cl.errors import UserError
 
 
@@ -27,7 +28,8 @@ def _count_list(ctx, param, value):
 @click.argument("configs", nargs=-1, required=True, metavar="CONFIG...")
 @out_dir_option("out/validation", "Folder for validation.md, validation.json, csv/ and the figures.",
                 file_okay=False)
-@device_option
+@devices_option
+@scheduler_option
 @click.option("--paths", type=Count(1, MAX_PATHS), help="Samples per cell and Monte Carlo method (overrides the configs).")
 @seed_option("configs")
 @click.option("--convergence-paths", callback=_count_list, metavar="N,N,...",
@@ -35,7 +37,8 @@ def _count_list(ctx, param, value):
 @click.option("--full", is_flag=True, help="Add the convergence study's `full` counts (1e9 for m66.yaml).")
 @set_option
 @click.pass_context
-def validate(ctx, configs, out_dir, device_spec, paths, seed, convergence_paths, full, settings):
+def validate(ctx, configs, out_dir, device_spec, scheduler, paths, seed, convergence_paths, full,
+             settings):
     """Run validation studies (configs/validation/*.yaml) and write a report comparing
     quadrature, angle integration and path generation, with CSV tables and plots."""
     from fpi_cl import __version__
@@ -69,18 +72,24 @@ def validate(ctx, configs, out_dir, device_spec, paths, seed, convergence_paths,
     progress = LazyProgress(total, f"validating {len(cfgs)} config{'s' * (len(cfgs) != 1)}")
     echo = lambda msg: (progress.close(), click.echo(msg, err=True))   # noqa: E731
     studies, records = [], []
+    pool = None
     try:
-        dev = open_device(device_spec)
+        from fpi_cl.distributed import open_pool
+        pool = open_pool(device_spec, scheduler)     # None: one device, as before
+        dev = pool if pool is not None else open_device(device_spec)
         for source, cfg in cfgs:
             clock = RunClock()
             study = run_study(cfg, source, dev, full, progress, echo)
             studies.append(study)
             records.append(provenance(cfg, dev, clock, source, command=command,
-                                      interrupted=bool(study.interrupted)))
+                                      interrupted=bool(study.interrupted),
+                                      **getattr(dev, "provenance_extra", {})))
             if study.interrupted:
                 break
     finally:
         progress.close()
+        if pool is not None:
+            pool.close()
     # The report is one set (CSVs, figures, validation.md, validation.json): a Ctrl-C while
     # it is written waits for the set to be complete.
     with interrupts_deferred() as caught:

@@ -86,6 +86,15 @@ def _note_devices(pool, labels) -> None:
                       "device kind's run", RuntimeWarning, stacklevel=3)
 
 
+def solve_function(device):
+    """registry.solve's signature for a device or a pool: what a study that runs many
+    solves calls, so that `--device all` or `--scheduler` reach it unchanged."""
+    if getattr(device, "submit", None) is None:
+        from fpi_cl.solvers.registry import solve as one_device
+        return one_device
+    return lambda config, device, progress=None, **_: solve(config, device, progress)
+
+
 def tiles(n_pixels: int, workers: int) -> list[tuple[int, int]]:
     """(first pixel, count) of a render's tiles: powers of two of pixels (so no launch runs
     past its tile), about four per worker so that a slow one does not hold up a pass."""

@@ -141,3 +141,28 @@ def test_cli_device_list(tmp_path):
     assert strip(json.loads(b.stdout)) == strip(json.loads(a.stdout))
     bad = invoke("solve", cfg, "--device", "0,7")
     assert bad.exit_code == 2 and bad.stderr.startswith("error: --device")
+
+
+def test_cli_validate_on_two_devices(tmp_path):
+    """A study's tables (every cell's numbers) do not depend on the device count."""
+    import yaml
+    study = dict(segments=5, paths=4096, seed=3, weights=["fpi-rt"],
+                 methods=["generation-measure", "angles-uniform"],
+                 medium=dict(sigma_a=0.004, sigma_b=0.1, mu=1.0, epsilon=0.075),
+                 source=dict(position=[0, 0, 0], direction=[1, 0, 0]),
+                 receiver=dict(position=[10, 0, 0], direction=[1, 0, 0]),
+                 sweep=dict(arclength=[11, 16, 20], receiver_angle_deg=[0, 135]))
+    path = tmp_path / "study.yaml"
+    path.write_text(yaml.safe_dump(study))
+    reports = []
+    for extra in ([], ["--device", "0,0"]):
+        out = tmp_path / f"out{len(reports)}"
+        result = invoke("validate", path, "--out", out, *extra)
+        assert result.exit_code == 0, result.stderr
+        reports.append(json.loads((out / "validation.json").read_text()))
+
+    def tables(report):
+        return [[{k: v for k, v in cell.items() if k not in TIMINGS} for cell in t["cells"]]
+                for t in report[0]["tables"]]
+    assert tables(reports[1]) == tables(reports[0]) and len(tables(reports[0])) == 2
+    assert reports[1][0]["device"].startswith("2 × ")

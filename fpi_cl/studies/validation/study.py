@@ -157,7 +157,8 @@ def monte_carlo_table(cfg: ValidationConfig, weight: str, method: str, paths: in
                       progress=None) -> Table:
     """One solver over the sweep. On Ctrl-C raises Interrupted(table) with the cells that
     finished."""
-    from fpi_cl.solvers.registry import solve
+    from fpi_cl.distributed import solve_function
+    solve = solve_function(device)      # one device, several, or a Dask cluster
     solve_cfg = cfg.solve_config(weight, method, paths)
     # smc is sized by its own block: its table counts the samples it takes
     table = Table(weight, method, solve_cfg.paths if method == "smc" else paths)
