@@ -43,12 +43,13 @@ class DevicePool:
         self.workers = len(self.devices)
 
     def progress(self, callback):
-        """A callback the device threads may call: serialised, and the point where a
-        cancelled run's tasks stop."""
+        """A callback for one run's tasks (a run asks for it first): serialised, and the
+        point where the run's tasks stop once it is cancelled."""
         lock = threading.Lock()
+        cancelled = self._cancelled = threading.Event()     # this run's, not the next one's
 
         def report(n: int) -> None:
-            if self._cancelled.is_set():
+            if cancelled.is_set():
                 raise TaskCancelled()
             if callback is not None:
                 with lock:

@@ -42,31 +42,79 @@ def _collect(pool, futures: dict, on_result) -> None:
         raise
 
 
+# A condition's paths are split only into blocks of at least this many work-items: the
+# largest work group a config may ask for (MAX_WORK_GROUP), so a block is whole groups.
+MIN_BLOCK_ITEMS = 1 << 12
+TASKS_PER_WORKER = 4
+
+
+def path_blocks(config, feasible: int, workers: int) -> Optional[int]:
+    """Work-items per block of a condition's paths (a power of two), or None to keep each
+    condition one task: blocks only for the generation solver, and only when there are
+    fewer conditions than TASKS_PER_WORKER a worker."""
+    from fpi_cl.model.records import CHUNK
+    if config.solver != "generation" or not feasible or feasible >= TASKS_PER_WORKER * workers:
+        return None
+    row = logsum.pow2_at_least(-(-config.paths // CHUNK))
+    want = logsum.pow2_at_least(-(-TASKS_PER_WORKER * workers // feasible))
+    block = max(MIN_BLOCK_ITEMS, row // want)
+    return block if block < row else None
+
+
 def solve(config, pool, progress: Optional[Callable[[int], None]] = None) -> list:
     """The results of `config` (a SolveConfig, a dict or a YAML path) for every boundary
-    condition, one task each: the same list as fpi_cl.solvers.registry.solve on one device
-    of the pool's kind. Raises Interrupted on Ctrl-C with the finished conditions' results
-    (in condition order)."""
+    condition: the same list as fpi_cl.solvers.registry.solve on one device of the pool's
+    kind. A task is a condition, or (generation solver, few conditions) an aligned block of
+    a condition's paths whose records merge in path order. Raises Interrupted on Ctrl-C
+    with the finished conditions' results (in condition order)."""
     from fpi_cl.model.geometry import boundary_conditions
-    from fpi_cl.model.weights import check_weight_range
+    from fpi_cl.model.records import CHUNK
+    from fpi_cl.model.weights import check_weight_range, weight_setup
+    from fpi_cl.solvers.generation import generation_result
     from fpi_cl.solvers.registry import as_config
+    from fpi_cl.solvers.result import infeasible_result
     cfg = as_config(config)
     bcs = boundary_conditions(cfg)
     check_weight_range(cfg, bcs)
     live = pool.progress(progress)
     spec = getattr(pool, "device_spec", None)
-    futures = {pool.submit(tasks.solve_task, cfg, i, spec, live, priority=-i): i
-               for i in range(len(bcs))}
-    results, labels = {}, set()
+    block = path_blocks(cfg, sum(bc.feasible for bc in bcs), pool.workers)
+    results, labels, futures = {}, set(), {}
+    blocks = {}          # condition -> {block: (record, seconds)}
+    n_blocks = -(-(-(-cfg.paths // CHUNK)) // block) if block else 1
+    for i, bc in enumerate(bcs):
+        if block is None:
+            futures[pool.submit(tasks.solve_task, cfg, i, spec, live, priority=-i)] = (i, None)
+        elif not bc.feasible:
+            results[i] = infeasible_result(bc)
+            if progress is not None:
+                progress(cfg.paths)
+        else:
+            blocks[i] = {}
+            for b in range(n_blocks):
+                futures[pool.submit(tasks.solve_block_task, cfg, i, block, b, spec, live,
+                                    priority=-(i * n_blocks + b))] = (i, b)
 
-    def on_result(i, value):
-        _, result, label = value
-        if i in results:
+    def on_result(key, value):
+        i, b = key
+        if i in results or (b is not None and b in blocks[i]):
+            return          # a copy of a result already in (a task run twice)
+        labels.add(value[-1])
+        if b is None:
+            results[i] = value[1]
+            if live is None and progress is not None:
+                progress(cfg.paths)
             return
-        results[i] = result
-        labels.add(label)
+        blocks[i][b] = (value[2], value[3])
         if live is None and progress is not None:
-            progress(cfg.paths)
+            progress(min(cfg.paths - b * block * CHUNK, block * CHUNK))
+        if len(blocks[i]) == n_blocks:      # the condition's blocks, merged in path order
+            stream = logsum.PairwiseStream()
+            for k in range(n_blocks):
+                stream.push(blocks[i][k][0], block.bit_length() - 1)
+            seconds = sum(sec for _, sec in blocks[i].values())
+            results[i] = generation_result(cfg, bcs[i], weight_setup(cfg, bcs[i]), stream.total(),
+                                           cfg.paths, seconds)
     try:
         _collect(pool, futures, on_result)
     except KeyboardInterrupt:

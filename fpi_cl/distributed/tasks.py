@@ -64,6 +64,25 @@ def solve_task(config, index: int, device_spec: Optional[str] = None, progress=N
     return index, solver.run(bcs[index], config.paths, config.seed, progress), dev.label
 
 
+def solve_block_task(config, index: int, block_items: int, block: int,
+                     device_spec: Optional[str] = None, progress=None):
+    """(index, block, record, seconds, device label): the generation solver's record of
+    block `block` of condition `index` (GenerationSolver.reduce)."""
+    from fpi_cl.model.geometry import boundary_conditions
+    from fpi_cl.model.weights import weight_setup
+    from fpi_cl.solvers.generation import GenerationSolver
+    dev = worker_device(device_spec)
+
+    def build():
+        return GenerationSolver(config, dev), boundary_conditions(config), {}
+    solver, bcs, setups = _cached(dev, "solve-block", config.model_dump_json(), build)
+    ws = setups.get(index)
+    if ws is None:
+        ws = setups[index] = weight_setup(config, bcs[index])
+    run = solver.reduce(bcs[index], ws, config.paths, config.seed, block_items, block, progress)
+    return index, block, run.records[0], run.seconds, dev.label
+
+
 def render_task(config, base_dir: str, k: int, first_pixel: int, count: int,
                 device_spec: Optional[str] = None, media=None, progress=None) -> dict:
     """Pass k of pixels first_pixel.. first_pixel+count-1 of a RenderConfig: their records

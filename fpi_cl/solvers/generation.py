@@ -104,24 +104,46 @@ class GenerationSolver(SolverHost):
         if skipped is not None:
             return skipped
         ws = weight_setup(self.config, bc)
+        run = self.reduce(bc, ws, paths, seed, progress=progress)
+        self.last_kernel_seconds = run.kernel_seconds
+        return generation_result(self.config, bc, ws, run.records[0], paths, run.seconds)
+
+    def reduce(self, bc: BoundaryCondition, ws: WeightSetup, paths: int, seed: int,
+               block_items: Optional[int] = None, block: int = 0,
+               progress: Optional[Callable[[int], None]] = None):
+        """The reduction of the condition's paths: its one record, or with `block_items`
+        (a power of two, at least the work group) the record of block `block` alone, the
+        subtree over work-items [block B, (block + 1) B) of the canonical tree; blocks
+        merged in order (records.PairwiseStream at level log2 B) give the whole record's
+        bits (a split over devices or workers)."""
         kernel = self.generate_kernel(ws)
         group = self.group
         items = -(-paths // CHUNK)
-        run = reduce_rows(self.host, kernel, {"n_paths": paths, **self.bc_args(bc, seed, 0),
-                                              **self.weight_args(ws)},
-                          rows=1, row_items=max(group, pow2_at_least(items)), row_samples=paths,
-                          total_items=items, group=group, first_arg="first_chunk",
-                          size=first_launch_items(self.config.batch_paths, group), progress=progress)
-        self.last_kernel_seconds = run.kernel_seconds
-        est = logsum.estimate(run.records[0], ws.log_scale, per_valid=self.config.estimator == "uniform")
-        warning = est.warning
-        if bc.n_free == 2 and float(np.linalg.norm(bc.q)) < DEGENERATE_SPAN:
-            # G_4 = Δs^-3 ∫ W dψ / |q| diverges at q = 0; the circle's span is floored.
-            warning = "; ".join(filter(None, [warning, "|q| = 0 with M = 4: G_4 diverges here "
-                                              "(the value uses |q| floored at the span guard)"]))
-        if ws.table_error is not None and ws.table_error > 1e-5:
-            warning = "; ".join(filter(None, [warning, f"weight table error {ws.table_error:.2g} > 1e-5"]))
-        seconds = run.seconds
-        return Result(bc.arclength, bc.receiver_angle_deg, est.value, est.log10, est.rel_stderr,
-                      est.ess, est.paths, est.valid_fraction, True, seconds, warning,
-                      paths / seconds if seconds > 0 else None)
+        row_items, first, count = max(group, pow2_at_least(items)), 0, items
+        if block_items is not None:
+            if block_items < group or block_items & (block_items - 1):
+                raise ValueError(f"block of {block_items} items: needs a power of two >= {group}")
+            row_items, first = block_items, block
+            count = min(block_items, items - block * block_items)
+        samples = min(paths - first * row_items * CHUNK, row_items * CHUNK)
+        return reduce_rows(self.host, kernel, {"n_paths": paths, **self.bc_args(bc, seed, 0),
+                                               **self.weight_args(ws)},
+                           rows=1, row_items=row_items, row_samples=samples, total_items=count,
+                           group=group, first_arg="first_chunk", first_row=first,
+                           size=first_launch_items(self.config.batch_paths, group), progress=progress)
+
+
+def generation_result(config: SolveConfig, bc: BoundaryCondition, ws: WeightSetup,
+                      record: np.ndarray, paths: int, seconds: float) -> Result:
+    """A condition's Result from the record of all its paths."""
+    est = logsum.estimate(record, ws.log_scale, per_valid=config.estimator == "uniform")
+    warning = est.warning
+    if bc.n_free == 2 and float(np.linalg.norm(bc.q)) < DEGENERATE_SPAN:
+        # G_4 = Δs^-3 ∫ W dψ / |q| diverges at q = 0; the circle's span is floored.
+        warning = "; ".join(filter(None, [warning, "|q| = 0 with M = 4: G_4 diverges here "
+                                          "(the value uses |q| floored at the span guard)"]))
+    if ws.table_error is not None and ws.table_error > 1e-5:
+        warning = "; ".join(filter(None, [warning, f"weight table error {ws.table_error:.2g} > 1e-5"]))
+    return Result(bc.arclength, bc.receiver_angle_deg, est.value, est.log10, est.rel_stderr,
+                  est.ess, est.paths, est.valid_fraction, True, seconds, warning,
+                  paths / seconds if seconds > 0 else None)

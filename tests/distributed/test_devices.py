@@ -166,3 +166,34 @@ def test_cli_validate_on_two_devices(tmp_path):
                 for t in report[0]["tables"]]
     assert tables(reports[1]) == tables(reports[0]) and len(tables(reports[0])) == 2
     assert reports[1][0]["device"].startswith("2 × ")
+
+
+def test_path_blocks_merge_to_the_whole_record(device):
+    """GenerationSolver.reduce over aligned blocks of one condition's paths (the last one
+    short, paths not a multiple of 16), merged in path order: the one-run record's bits."""
+    from fpi_cl.model.weights import weight_setup
+    from fpi_cl.solvers.generation import GenerationSolver
+    from tests.helpers import first_bc
+    cfg = make_config(segments=18, paths=200_003, seed=11, batch_paths=1 << 14)
+    bc = first_bc(cfg)
+    solver = GenerationSolver(cfg, device)
+    ws = weight_setup(cfg, bc)
+    whole = solver.reduce(bc, ws, cfg.paths, cfg.seed).records[0]
+    for block in (1 << 12, 1 << 13):
+        stream = logsum.PairwiseStream()
+        for b in range(-(-(-(-cfg.paths // 16)) // block)):
+            stream.push(solver.reduce(bc, ws, cfg.paths, cfg.seed, block, b).records[0],
+                        block.bit_length() - 1)
+        assert np.array_equal(stream.total(), whole)
+    assert whole[3] == cfg.paths
+
+
+def test_one_condition_split_over_two_devices(device, pool):
+    from fpi_cl.distributed.run import path_blocks
+    cfg = make_config(segments=18, paths=200_003, seed=11)
+    assert path_blocks(cfg, 1, pool.workers) == 1 << 12       # 4 blocks, the last short
+    assert numbers(pool_solve(cfg, pool)) == numbers(solve(cfg, device=device))
+    sweep = make_config(segments=6, paths=100_000, seed=2,
+                        sweep=dict(arclength=[10.5, 13], receiver_angle_deg=[0, 170]))
+    assert path_blocks(sweep, 3, pool.workers) is not None
+    assert numbers(pool_solve(sweep, pool)) == numbers(solve(sweep, device=device))
