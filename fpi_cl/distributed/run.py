@@ -72,10 +72,12 @@ def solve(config, pool, progress: Optional[Callable[[int], None]] = None) -> lis
     from fpi_cl.model.weights import check_weight_range, weight_setup
     from fpi_cl.solvers.generation import generation_result
     from fpi_cl.solvers.registry import as_config
-    from fpi_cl.solvers.result import infeasible_result
+    from fpi_cl.solvers.result import ProgressHook, SolveResults, infeasible_result
     cfg = as_config(config)
     bcs = boundary_conditions(cfg)
     check_weight_range(cfg, bcs)
+    progress = ProgressHook(progress, len(bcs) * cfg.paths,
+                            f"solving {len(bcs)} condition{'s' * (len(bcs) != 1)}")
     live = pool.progress(progress)
     spec = getattr(pool, "device_spec", None)
     block = path_blocks(cfg, sum(bc.feasible for bc in bcs), pool.workers)
@@ -87,7 +89,7 @@ def solve(config, pool, progress: Optional[Callable[[int], None]] = None) -> lis
             futures[pool.submit(tasks.solve_task, cfg, i, spec, live, priority=-i)] = (i, None)
         elif not bc.feasible:
             results[i] = infeasible_result(bc)
-            if progress is not None:
+            if progress:
                 progress(cfg.paths)
         else:
             blocks[i] = {}
@@ -102,11 +104,11 @@ def solve(config, pool, progress: Optional[Callable[[int], None]] = None) -> lis
         labels.add(value[-1])
         if b is None:
             results[i] = value[1]
-            if live is None and progress is not None:
+            if live is None and progress:
                 progress(cfg.paths)
             return
         blocks[i][b] = (value[2], value[3])
-        if live is None and progress is not None:
+        if live is None and progress:
             progress(min(cfg.paths - b * block * CHUNK, block * CHUNK))
         if len(blocks[i]) == n_blocks:      # the condition's blocks, merged in path order
             stream = logsum.PairwiseStream()
@@ -118,9 +120,15 @@ def solve(config, pool, progress: Optional[Callable[[int], None]] = None) -> lis
     try:
         _collect(pool, futures, on_result)
     except KeyboardInterrupt:
-        raise Interrupted([results[i] for i in sorted(results)]) from None
+        done = [results[i] for i in sorted(results)]
+        # A SolveResults holds a prefix of the grid; finished conditions with gaps between
+        # them come back as a plain list, in condition order.
+        prefix = sorted(results) == list(range(len(results)))
+        raise Interrupted(SolveResults.for_config(cfg, done) if prefix else done) from None
+    finally:
+        progress.close()
     _note_devices(pool, labels)
-    return [results[i] for i in range(len(bcs))]
+    return SolveResults.for_config(cfg, [results[i] for i in range(len(bcs))])
 
 
 def _note_devices(pool, labels) -> None:
@@ -165,6 +173,8 @@ def render(scene, pool, progress: Optional[Callable[[int], None]] = None,
     n_pix, spp = plane.n_pixels, cfg.paths_per_pixel
     per_pass, passes = pass_plan(spp)
     parts = tiles(n_pix, pool.workers)
+    from fpi_cl.solvers.result import ProgressHook
+    progress = ProgressHook(progress, n_pix * spp, f"rendering {cfg.output.name}")
     live = pool.progress(progress)
     spec = getattr(pool, "device_spec", None)
     media = scene.media if pool.in_process else None
@@ -191,7 +201,7 @@ def render(scene, pool, progress: Optional[Callable[[int], None]] = None,
         info["build"] = max(info["build"], value["build"])
         info["weights"] = info["weights"] or value["weights"]
         info["devices"].add(value["device"])
-        if live is None and progress is not None:
+        if live is None and progress:
             first, count = parts[t]
             progress(count * min(spp - k * per_pass * CHUNK, per_pass * CHUNK))
         while state["complete"] < passes and len(got[state["complete"]]) == len(parts):
@@ -210,6 +220,8 @@ def render(scene, pool, progress: Optional[Callable[[int], None]] = None,
         if not state["complete"]:
             raise
         interrupted = "ctrl-c"
+    finally:
+        progress.close()
     done = state["complete"]
     folded = logsum.PairwiseStream()
     for k in range(done):
