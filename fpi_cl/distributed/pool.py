@@ -99,12 +99,14 @@ class DaskPool:
                     silence_logs=logging.ERROR)
                 self.client = distributed.Client(self._cluster)
             elif text.endswith(".json"):
+                if not os.path.isfile(text):     # Client would wait for it to appear
+                    raise UserError(f"--scheduler: no scheduler file {text}")
                 self.client = distributed.Client(scheduler_file=text, timeout="20s")
             else:
                 self.client = distributed.Client(text, timeout="20s")
         except UserError:
             raise
-        except (OSError, TimeoutError) as err:
+        except (OSError, TimeoutError, ValueError) as err:
             self.close()
             raise UserError(f"--scheduler: cannot reach a Dask scheduler at '{text}' ({err})") from None
         self.address = text
@@ -151,6 +153,8 @@ def _worker_count(text: str) -> int:
 def open_pool(device_spec=None, scheduler: Optional[str] = None):
     """The executor for --device and --scheduler, or None for today's single-device run."""
     from fpi_cl.device.opencl import is_device_list, open_devices
+    if scheduler is not None and not str(scheduler).strip():
+        raise UserError("--scheduler: empty (give tcp://host:port, a scheduler file or local:N)")
     if scheduler:
         if is_device_list(device_spec):
             raise UserError("--device: with --scheduler give one device (each worker uses one), "

@@ -79,6 +79,11 @@ def test_a_killed_worker_loses_and_doubles_nothing(device, cluster):
 def test_scheduler_refusals():
     with pytest.raises(UserError, match="worker count"):
         DaskPool("local:0")
+    for address, message in [("foo", "cannot reach a Dask scheduler at 'foo'"),
+                             ("/no/such/scheduler.json", "no scheduler file"), (" ", "empty")]:
+        result = invoke("solve", "configs/solve/single.yaml", "--scheduler", address)
+        assert result.exit_code == 2 and message in result.stderr, result.stderr
+        assert len(result.stderr.strip().splitlines()) == 1
     result = invoke("solve", "configs/solve/single.yaml", "--scheduler", "local:1", "--device", "0,0")
     assert result.exit_code == 2 and "with --scheduler give one device" in result.stderr
 
