@@ -76,7 +76,6 @@ def render_command(ctx, configs, device_spec, scheduler, out_dir, paths_per_pixe
         ctx.call_on_close(pool.close)
         # Workers' devices are checked as they build; a device list is one kind: its first.
         dev = pool.devices[0] if pool.in_process else None
-        render_scene = lambda sc, _dev, *a: pool_render_scene(sc, pool, *a)   # noqa: E731
     else:
         dev = open_device(device_spec)
     for sc in scenes if dev is not None else ():   # every scene must fit before the first renders
@@ -90,7 +89,8 @@ def render_command(ctx, configs, device_spec, scheduler, out_dir, paths_per_pixe
         progress = LazyProgress(cols * rows * sc.config.paths_per_pixel,
                                 f"rendering {sc.config.output.name}")
         try:
-            files, line, result = render_scene(sc, dev, out, progress, time_limit)
+            files, line, result = (pool_render_scene(sc, pool, out, progress, time_limit) if pool
+                                   else render_scene(sc, dev, out, progress, time_limit))
         except KeyboardInterrupt:
             progress.close()
             click.echo(f"interrupted: {done} of {len(scenes)} renders finished"

@@ -197,3 +197,16 @@ def test_one_condition_split_over_two_devices(device, pool):
                         sweep=dict(arclength=[10.5, 13], receiver_angle_deg=[0, 170]))
     assert path_blocks(sweep, 3, pool.workers) is not None
     assert numbers(pool_solve(sweep, pool)) == numbers(solve(sweep, device=device))
+
+
+def test_cli_render_on_two_devices(tmp_path):
+    args = ["render", "configs/render/demo.yaml", "--paths-per-pixel", "32",
+            "--set", "receiver.pixels=[8,6]", "--set", "segments=6"]
+    one = invoke(*args, "--out", tmp_path / "one")
+    two = invoke(*args, "--out", tmp_path / "two", "--device", "0,0")
+    assert one.exit_code == 0 and two.exit_code == 0, (one.stderr, two.stderr)
+    assert (tmp_path / "two/demo.png").read_bytes() == (tmp_path / "one/demo.png").read_bytes()
+    a, b = (json.loads((tmp_path / d / "demo.json").read_text()) for d in ("one", "two"))
+    assert b["device"].startswith("2 × ")
+    same = ("error", "value", "weights", "passes")
+    assert [b[k] for k in same] == [a[k] for k in same]
