@@ -2,7 +2,9 @@
 50 conditions) on 1 and on 2 single-threaded worker processes, each worker's PoCL held to
 one compute unit, so that two workers have two cores' worth and one has one. Reports the
 wall time of each run (after a warm-up run that builds the kernels on every worker), the
-speed-up, and whether the JSON values (every key but the timings) are identical.
+speed-up, the CPU time the workers got (cores_used = worker CPU seconds per wall second:
+on a machine shared with other programs, the speed-up follows it), and whether the JSON
+values (every key but the timings) are identical.
 
     python -m fpi_cl.studies.cluster_bench [--paths N] [--workers 1,2] [--config FILE]
 
@@ -37,14 +39,22 @@ def run(config: str, paths: int, workers: list[int], warmup_paths: int = 256) ->
         pool = DaskPool(f"local:{n}")
         try:
             units = set(pool.client.run(_compute_units).values())
-            solve(warm, pool)                  # every worker builds the kernels
+            # Every worker builds the kernels first: client.run reaches each one (a warm-up
+            # solve could leave a worker idle, and it would build inside the timed run).
+            pool.client.run(_warm_up, warm)
+            cpu0 = pool.client.run(_cpu_seconds)
             t0 = time.perf_counter()
             results = solve(cfg, pool)
             seconds = time.perf_counter() - t0
+            cpu1 = pool.client.run(_cpu_seconds)
         finally:
             pool.close()
         values[n] = _values(results)
-        rows.append({"workers": n, "seconds": seconds, "compute_units_per_worker": sorted(units),
+        cpu = sum(cpu1[w] - cpu0[w] for w in cpu1 if w in cpu0)
+        # CPU seconds the workers got per wall second: what the machine gave them (other
+        # programs take the rest); the speed-up can be at most about this ratio.
+        rows.append({"workers": n, "seconds": seconds, "worker_cpu_seconds": cpu,
+                     "cores_used": cpu / seconds, "compute_units_per_worker": sorted(units),
                      "device": pool.device_labels})
     first = workers[0]
     for row in rows:
@@ -52,6 +62,18 @@ def run(config: str, paths: int, workers: list[int], warmup_paths: int = 256) ->
         row["identical_values"] = values[row["workers"]] == values[first]
     return {"config": config, "paths_per_condition": paths, "conditions": len(values[first]),
             "runs": rows}
+
+
+def _warm_up(config) -> None:
+    from fpi_cl.distributed.tasks import solve_task
+    from fpi_cl.model.geometry import boundary_conditions
+    first = next(i for i, bc in enumerate(boundary_conditions(config)) if bc.feasible)
+    solve_task(config, first)
+
+
+def _cpu_seconds() -> float:
+    t = os.times()
+    return t.user + t.system
 
 
 def _compute_units() -> int:
