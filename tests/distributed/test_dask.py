@@ -58,10 +58,11 @@ def test_a_killed_worker_loses_and_doubles_nothing(device, cluster):
     want = numbers(solve(cfg, device=device))
     client = cluster.client
     pids = client.run(os.getpid)
-    killed = []
+    killed, retried = [], []
 
     def progress(n):
-        if killed:
+        if killed:      # the scheduler marks the lost worker's tasks as suspicious, to rerun
+            retried.append(client.run_on_scheduler(_suspicious_tasks))
             return
         busy = [w for w, tasks in client.processing().items() if tasks]
         if busy:
@@ -69,11 +70,16 @@ def test_a_killed_worker_loses_and_doubles_nothing(device, cluster):
             killed.append(pids[busy[0]])
     got = pool_solve(cfg, cluster, progress)
     assert killed, "no worker was busy to kill"
+    assert retried and max(retried) >= 1, "no task was run again"
     assert numbers(got) == want
     assert sum(r.paths for r in got) == sum(w["paths"] for w in want)
     deadline = time.time() + 30     # the nanny restarts the worker for the next test
     while len(client.scheduler_info()["workers"]) < 2 and time.time() < deadline:
         time.sleep(0.2)
+
+
+def _suspicious_tasks(dask_scheduler=None) -> int:
+    return sum(1 for ts in dask_scheduler.tasks.values() if ts.suspicious)
 
 
 def test_scheduler_refusals():
