@@ -41,6 +41,12 @@ class DevicePool:
         labels = sorted({d.label for d in self.devices})
         self.label = f"{len(self.devices)} × {labels[0]}" if len(labels) == 1 else "; ".join(labels)
         self.workers = len(self.devices)
+        self.device = self.devices[0].device      # the kind (a list is of one kind): provenance
+
+    @property
+    def provenance_extra(self) -> dict:
+        """What a split run adds to its outputs' provenance record."""
+        return {"split": {"devices": len(self.devices)}}
 
     def progress(self, callback):
         """A callback for one run's tasks (a run asks for it first): serialised, and the
@@ -113,6 +119,16 @@ class DaskPool:
         self.workers = max(1, len(self.client.scheduler_info().get("workers", {})))
         self.device_labels = []          # the workers' devices, as their tasks report them
         self._distributed = distributed
+
+    @property
+    def device(self) -> Optional[str]:
+        """The workers' device (a label: the devices are theirs, not this process's)."""
+        return "; ".join(self.device_labels) or None
+
+    @property
+    def provenance_extra(self) -> dict:
+        return {"split": {"scheduler": self.address, "workers": self.workers,
+                          "devices": list(self.device_labels)}}
 
     @property
     def label(self) -> str:

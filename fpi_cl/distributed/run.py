@@ -240,10 +240,13 @@ def render(scene, pool, progress: Optional[Callable[[int], None]] = None,
 def render_scene(scene, pool, out_dir, progress=None, time_limit=None):
     """fpi_cl.render.renderer.render_scene over a pool: render, then write the image set."""
     from fpi_cl.io.images import write_render
+    from fpi_cl.io.provenance import RunClock, provenance
     from fpi_cl.render.renderer import summary_line
+    clock = RunClock()
     result = render(scene, pool, progress, time_limit)
     t0 = time.perf_counter()
     files = write_render(out_dir, scene.config.output.name, result.log10, result.rel_stderr,
-                         result.sidecar(scene.source))
+                         result.sidecar(scene.source),
+                         provenance(scene.config, pool, clock, scene.source, **pool.provenance_extra))
     result.seconds["write"] = time.perf_counter() - t0
     return files, summary_line(result), result

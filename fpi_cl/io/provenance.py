@@ -50,9 +50,9 @@ def device_info(device) -> Optional[dict]:
     a plain label (a string) gives its name only."""
     if device is None:
         return None
-    if isinstance(device, str):
-        return {"name": device, "platform": None, "type": None}
     dev = getattr(device, "device", device)
+    if dev is None or isinstance(dev, str):     # a Dask pool's device is its workers' label
+        return None if dev is None else {"name": dev, "platform": None, "type": None}
     return {"name": dev.name.strip(), "platform": dev.platform.name.strip(), "type": device_type(dev)}
 
 

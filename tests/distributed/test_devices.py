@@ -18,7 +18,7 @@ from fpi_cl.solvers.registry import solve
 
 pytestmark = pytest.mark.opencl
 
-TIMINGS = ("seconds", "paths_per_second")
+TIMINGS = ("seconds", "paths_per_second", "provenance")   # and where the run happened
 SWEEP = dict(segments=6, paths=3000, seed=5, sweep=dict(arclength=[11, 12.5, 14, 17],
                                                       receiver_angle_deg=[0, 60, 150]))
 
