@@ -176,7 +176,8 @@ class Device:
 
 def open_device(spec=None) -> Device:
     if is_device_list(spec):
-        raise UserError(f"--device: this command runs on one device (got '{spec}')")
+        raise UserError(f"--device: '{spec}' names several devices and this runs on one "
+                        "(solve, render and validate split over several: docs/cluster.md)")
     return Device(select_device(spec))
 
 

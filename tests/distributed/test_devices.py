@@ -47,7 +47,7 @@ def test_device_lists():
     assert select_devices("all")[0] == select_devices(None)[0]
     with pytest.raises(UserError, match="empty item"):
         select_devices("0,")
-    with pytest.raises(UserError, match="one device"):
+    with pytest.raises(UserError, match="names several devices"):
         open_device("0,0")
     with pytest.raises(UserError, match="no device 99"):
         select_devices("0,99")
