@@ -27,6 +27,7 @@ class DevicePool:
     as they go, and a cancelled run stops its running tasks between two launches."""
 
     in_process = True
+    lost = ()           # errors that mean a task was lost, not that it failed
 
     def __init__(self, devices: list):
         from fpi_cl.distributed import tasks
@@ -119,6 +120,7 @@ class DaskPool:
         self.workers = max(1, len(self.client.scheduler_info().get("workers", {})))
         self.device_labels = []          # the workers' devices, as their tasks report them
         self._distributed = distributed
+        self.lost = (distributed.KilledWorker,)
 
     @property
     def device(self) -> Optional[str]:

@@ -19,7 +19,7 @@ from typing import Callable, Optional
 
 import numpy as np
 
-from fpi_cl.errors import Interrupted
+from fpi_cl.errors import Interrupted, UserError
 from fpi_cl.distributed import tasks
 from fpi_cl.model import records as logsum
 
@@ -29,7 +29,12 @@ def _collect(pool, futures: dict, on_result) -> None:
     finish; on any exception (Ctrl-C included) cancel the rest, then re-raise."""
     try:
         for fut in pool.as_completed(futures):
-            on_result(futures[fut], fut.result())
+            try:
+                value = fut.result()
+            except pool.lost as err:        # the scheduler gave up on a task after retries
+                raise UserError(f"--scheduler: a task was lost with its workers ({err}); "
+                                "nothing was written") from None
+            on_result(futures[fut], value)
     except BaseException:
         pool.cancel(futures)
         # Tasks that finished while we were stopping still count.
