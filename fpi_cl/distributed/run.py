@@ -4,9 +4,11 @@ merged in the canonical order.
 Why the bits do not change: a solve's boundary conditions are independent (a solver's
 result for one depends on the config, the seed and that condition only), and a render's
 pixels are independent rows of its reduction whose passes fold in pass order
-(docs/method.md §4). A task is a condition, or one pass of a tile of pixels; the driver
-puts each result in its place whatever order they arrive in, keeps the first copy of a
-result that arrives twice, and folds passes as Renderer.run does.
+(docs/method.md §4). A task is a condition (for the generation solver with few conditions,
+an aligned block of a condition's paths: a subtree of its canonical tree), or one pass of
+a tile of pixels; the driver puts each result in its place whatever order they arrive in,
+keeps the first copy of a result that arrives twice, and merges blocks in path order and
+passes in pass order, as the one-device loops do.
 
 Ctrl-C cancels the tasks not yet finished and keeps what has: the finished conditions
 (Interrupted), or the render's passes that every tile has finished.
