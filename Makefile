@@ -24,7 +24,7 @@ $(STAMP): setup.cfg pyproject.toml constraints.txt
 	@[ -x $(PY) ] || /usr/bin/python3 -m venv --system-site-packages $(VENV)
 	@sed "s/^numpy==.*/numpy==$$(/usr/bin/python3 -c 'import numpy; print(numpy.__version__)')/" \
 	  constraints.txt > $(VENV)/constraints.txt
-	$(PY) -m pip install -q --disable-pip-version-check -c $(VENV)/constraints.txt -e '.[test,plots,dask]'
+	$(PY) -m pip install -q --disable-pip-version-check -c $(VENV)/constraints.txt -e '.[test,plots,dask,mcx,xarray,progress]'
 	@touch $(STAMP)
 
 test: setup

@@ -27,8 +27,9 @@ def main():
 
 
 def _register() -> None:
-    from fpi_cl.cli import bench, config, devices, perturb, random_flight, render, solve, validate
-    for module in (devices, solve, bench, validate, perturb, render, random_flight, config):
+    from fpi_cl.cli import (bench, config, crosscheck, devices, perturb, random_flight, render, solve,
+                            validate)
+    for module in (devices, solve, bench, validate, perturb, render, random_flight, config, crosscheck):
         for command in module.COMMANDS:
             main.add_command(command)
 

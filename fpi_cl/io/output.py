@@ -26,7 +26,8 @@ CSV_PROVENANCE = "# provenance: "   # the CSV comment line that holds it
 MARK = "*"
 TABLE_WIDTH = 120           # tables wider than this are split into blocks of columns
 
-WEIGHT_LABELS = {"fpi-rt": "FPI-RT", "fpi-sw": "FPI-SW", "unit": "unit weight (W = 1)"}
+WEIGHT_LABELS = {"fpi-rt": "FPI-RT", "fpi-sw": "FPI-SW", "unit": "unit weight (W = 1)",
+                 "physical": "physical kernel (normalised)"}
 ESTIMATOR_LABELS = {"measure": "measure estimator (unbiased)",
                     "uniform": "uniform estimator (biased: the dissertation's estimator)"}
 
@@ -178,10 +179,19 @@ def _title(config, device: Optional[str]) -> list[str]:
         head.append(f"{c.midpoint} midpoint")
     head += [f"M = {c.segments}", f"{c.paths:,} paths", f"seed {c.seed}", c.precision]
     lines = [", ".join(head)]
-    lines.append(f"medium: sigma_a {_num(m.sigma_a)}, sigma_b {_num(m.sigma_b)}, mu {_num(m.mu)}, "
-                 f"epsilon {_num(m.epsilon)}; source {_vec(c.source.position)} -> "
-                 f"{_vec(c.source.direction)}, receiver {_vec(c.receiver.position)} -> "
-                 f"{_vec(c.receiver.direction)}")
+    receiver = "integrate" if getattr(c.receiver, "integrate", False) else _vec(c.receiver.direction)
+    if c.weight == "physical":
+        unit = c.length_unit
+        medium = (f"medium: mu_a {_num(m.sigma_a)}/{unit}, mu_s {_num(m.sigma_b)}/{unit}, "
+                  f"g {_num(m.g)} (mu_s' {_num(m.sigma_b * (1 - m.g))}/{unit}), "
+                  f"epsilon {_num(m.epsilon)}")
+        if m.refractive_index is not None:
+            medium += f", n {_num(m.refractive_index)}"
+    else:
+        medium = (f"medium: sigma_a {_num(m.sigma_a)}, sigma_b {_num(m.sigma_b)}, mu {_num(m.mu)}, "
+                  f"epsilon {_num(m.epsilon)}")
+    lines.append(f"{medium}; source {_vec(c.source.position)} -> "
+                 f"{_vec(c.source.direction)}, receiver {_vec(c.receiver.position)} -> {receiver}")
     if device:
         lines.append(f"device: {device}")
     return lines
@@ -205,10 +215,11 @@ def _grid(results, config):
     return rows, cols
 
 
-def _render_block(rows, cols, cells, angle_header: bool) -> list[str]:
-    row_head = "S"
-    heads = [(_num(a) + " deg") if a is not None else "G_M" for a in cols]
-    row_w = max([len(row_head)] + [len(_num(s)) for s in rows])
+def _render_block(rows, cols, cells, angle_header: bool, row_head: str = "S", value_head: str = "G_M",
+                  row_text=None) -> list[str]:
+    row_text = row_text or {s: _num(s) for s in rows}
+    heads = [(_num(a) + " deg") if a is not None else value_head for a in cols]
+    row_w = max([len(row_head)] + [len(row_text[s]) for s in rows])
     widths = [max([len(h)] + [len(cells[s, a]) for s in rows]) for h, a in zip(heads, cols)]
     out = []
     if angle_header:
@@ -216,9 +227,25 @@ def _render_block(rows, cols, cells, angle_header: bool) -> list[str]:
     out.append(" | ".join([row_head.rjust(row_w)] + [h.rjust(w) for h, w in zip(heads, widths)]))
     out.append("-+-".join(["-" * row_w] + ["-" * w for w in widths]))
     for s in rows:
-        out.append(" | ".join([_num(s).rjust(row_w)]
+        out.append(" | ".join([row_text[s].rjust(row_w)]
                               + [cells[s, a].rjust(w) for a, w in zip(cols, widths)]))
     return out
+
+
+def _physical_labels(results, config, rows):
+    """weight: physical's table labels: path length with its unit, the time of flight
+    where a refractive index is given, and n(x_R, S) when the direction is integrated."""
+    if config is None or config.weight != "physical":
+        return {}
+    unit = config.length_unit
+    if config.medium.refractive_index is not None:
+        from fpi_cl.solvers.forward import time_of_flight_ns
+        text = {s: f"{_num(s)} ({time_of_flight_ns(config, s):.4g} ns)" for s in rows}
+        head = f"S {unit} (t)"
+    else:
+        text, head = {s: _num(s) for s in rows}, f"S {unit}"
+    value = "n(x_R, S)" if config.receiver.integrate else "G_M"
+    return {"row_head": head, "value_head": value, "row_text": text}
 
 
 def format_table(results, config=None, device: Optional[str] = None) -> str:
@@ -244,13 +271,25 @@ def format_table(results, config=None, device: Optional[str] = None) -> str:
         width += w
     if block:
         blocks.append(block)
+    labels = _physical_labels(results, config, rows)
     for i, b in enumerate(blocks):
         if i:
             lines.append("")
-        lines += _render_block(rows, b, cells, swept)
+        lines += _render_block(rows, b, cells, swept, **labels)
 
-    notes = ["value: G_M with its relative standard error; S: arclength"
-             + ("; angle: receiver direction rotated about +z" if swept else "")]
+    if labels and config.receiver.integrate:
+        notes = [f"value: n(x_R, S), photons per {config.length_unit}^3 at path length S per "
+                 f"{config.length_unit} of path (a unit pencil impulse; the angle integral of G_M), "
+                 "with its relative standard error; S: path length"
+                 + ("; t: time of flight n S / c" if config.medium.refractive_index else "")]
+    elif labels:
+        notes = [f"value: G_M, per {config.length_unit}^3 per steradian per {config.length_unit} "
+                 "of path (a unit pencil impulse), with its relative standard error; S: path length"
+                 + ("; t: time of flight n S / c" if config.medium.refractive_index else "")
+                 + ("; angle: receiver direction rotated about +z" if swept else "")]
+    else:
+        notes = ["value: G_M with its relative standard error; S: arclength"
+                 + ("; angle: receiver direction rotated about +z" if swept else "")]
     if any(not r.feasible for r in results):
         notes.append("N/A: infeasible (no path of this arclength joins source and receiver); value 0")
     if any(unreliable(r) for r in results):

@@ -1,12 +1,14 @@
 """MCX-CL on a tiny crosscheck case: its converted density against the continuous analog."""
 from __future__ import annotations
 
+import importlib.util
 import sys
 
 import numpy as np
 import pytest
 
 from fpi_cl.crosscheck import mcx
+from fpi_cl.crosscheck.compare import run_mcx_isolated
 from fpi_cl.crosscheck.analog import Medium, Region, continuous_density
 from fpi_cl.errors import UserError
 
@@ -26,17 +28,21 @@ def test_gate_average_attenuation():
 VOXEL = 0.5
 
 
+def need_pmcxcl():
+    # Never imported into the test process: MCX-CL loaded beside PoCL breaks both (and the
+    # suite's other tests use PoCL), so every run goes through run_mcx_isolated.
+    if importlib.util.find_spec("pmcxcl") is None:
+        pytest.skip("pmcxcl (the extra .[mcx]) is not installed")
+
+
 @pytest.fixture(scope="module")
 def small_case():
-    try:
-        mcx.load_pmcxcl()
-    except UserError as err:
-        pytest.skip(str(err))
+    need_pmcxcl()
     # a short, well-scattering case: a few seconds of MCX on a 2-core CPU
     medium = Medium(0.01, 5.0, 0.5)
     regions = [Region((1.5, 1.0, 0.0), 1.0, VOXEL), Region((2.0, 0.0, 0.0), 1.0, VOXEL)]
-    result = mcx.run_mcx(medium, regions, 4.0, 5.0, gate_width=1.0, photons=60_000,
-                         repeats=3, seed=5, voxel=VOXEL, half_width=6.0)
+    result = run_mcx_isolated(medium, regions, 4.0, 5.0, gate_width=1.0, photons=60_000,
+                              repeats=3, seed=5, voxel=VOXEL, half_width=6.0)
     # MCX books each step to the gate its step ends in, so its gate S holds the photons of
     # about S − h/2 (docs/physical.md): read the RTE there
     analog = continuous_density(medium, regions, result.path_lengths - 0.5 * VOXEL,
@@ -65,10 +71,7 @@ def test_mcx_agrees_with_the_continuous_analog(small_case):
 
 
 def test_a_cube_too_small_is_refused():
-    try:
-        mcx.load_pmcxcl()
-    except UserError as err:
-        pytest.skip(str(err))
+    need_pmcxcl()
     with pytest.raises(UserError, match="half_width"):
-        mcx.run_mcx(Medium(0.0, 1.0, 0.9), [Region((9, 0, 0), 0.0, 1.0)], 20.0, 20.0,
+        run_mcx_isolated(Medium(0.0, 1.0, 0.9), [Region((9, 0, 0), 0.0, 1.0)], 20.0, 20.0,
                     half_width=10.0)

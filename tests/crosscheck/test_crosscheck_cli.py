@@ -1,0 +1,78 @@
+"""`fpi-cl crosscheck mcx`: a tiny case end to end (seconds), and its refusals."""
+from __future__ import annotations
+
+import importlib.util
+import json
+import math
+
+import numpy as np
+import pytest
+import yaml
+
+from fpi_cl.crosscheck import compare
+from tests.helpers import invoke
+
+CASE = dict(weight="physical", segments=40, seed=3, paths=20000,
+            medium=dict(sigma_a=0.01, sigma_b=2.0, g=0.5, epsilon=0.0, refractive_index=1.37),
+            source=dict(position=[0, 0, 0], direction=[0, 0, 1]),
+            receiver=dict(position=[0, 0, 3], direction="integrate"),
+            sweep=dict(arclength=[6.0, 7.0]))
+
+
+def write(tmp_path, cfg):
+    path = tmp_path / "case.yaml"
+    path.write_text(yaml.safe_dump(cfg))
+    return path
+
+
+def test_rotation_to_x_takes_the_source_direction_to_x():
+    for d in ([0, 0, 1], [0, 1, 0], [-1, 0, 0], [0.6, 0.0, -0.8], [1, 0, 0]):
+        r = compare.rotation_to_x(d)
+        assert np.allclose(r @ np.asarray(d, float), [1, 0, 0])
+        assert np.allclose(r @ r.T, np.eye(3))
+        assert np.linalg.det(r) == pytest.approx(1.0)
+
+
+def test_richardson_removes_a_first_order_error():
+    exact, c = 2.0, 5.0
+    values = {m: (exact + c / m, 0.01) for m in (66, 130, 258)}
+    value, err = compare.richardson(values)
+    assert value == pytest.approx(exact, rel=1e-12)
+    assert err == pytest.approx(math.hypot(258 * 0.01, 130 * 0.01) / 128)
+
+
+@pytest.mark.opencl
+def test_crosscheck_mcx_runs_a_tiny_case(tmp_path):
+    # not imported here: MCX-CL in a process that runs PoCL breaks both (the command runs it
+    # in a process of its own)
+    if importlib.util.find_spec("pmcxcl") is None:
+        pytest.skip("pmcxcl (the extra .[mcx]) is not installed")
+    out = tmp_path / "out"
+    r = invoke("crosscheck", "mcx", str(write(tmp_path, CASE)), "--segments", "20,40",
+               "--photons", "100000", "--repeats", "3", "--voxel", "0.5", "--out", str(out))
+    assert r.exit_code == 0, r.output
+    for name in ("crosscheck.md", "crosscheck.json", "crosscheck.png"):
+        assert (out / name).stat().st_size > 0
+    data = json.loads((out / "crosscheck.json").read_text())
+    # MCX's gates conserve the photons e^(−μa S) leaves (the conversion to n is right)
+    assert all(abs(x - 1) < 0.01 for x in data["mcx_totals_ratio"])
+    assert not data["warnings"]
+    for row in data["rows"]:
+        # fpi-cl's walk at M = 40 is the discrete model, ≲ 10 % from the RTE here
+        # (σ_b Δs = 0.35 per joint): a gross error in either code (a unit, a factor 4π,
+        # a shifted gate) is far outside 4 SE + 10 %
+        rel = row["relative"]["40"]
+        assert abs(rel["value"]) < 0.10 + 4 * rel["stderr"], row
+        assert row["time_ns"] == pytest.approx(1.37 * row["arclength"] / 299.792458)
+
+
+def test_crosscheck_refuses_cases_it_cannot_compare(tmp_path):
+    for change, key in [(dict(receiver=dict(position=[0, 0, 3], direction=[0, 0, 1]),
+                              solver="forward"), "receiver.direction"),
+                        (dict(sweep=dict(arclength=[6.0, 7.0, 9.0])), "sweep.arclength"),
+                        (dict(length_unit="cm"), "length_unit")]:
+        r = invoke("crosscheck", "mcx", str(write(tmp_path, {**CASE, **change})),
+                   "--out", str(tmp_path / "o"))
+        assert r.exit_code == 2, r.output
+        assert key in r.stderr and "Traceback" not in r.output + r.stderr
+        assert not (tmp_path / "o" / "crosscheck.md").exists()
