@@ -19,7 +19,7 @@ from tests.helpers import invoke
 
 REPO = Path(__file__).resolve().parents[2]
 SHIPPED = sorted((REPO / "configs").glob("*/*.yaml"))
-EXPECTED_KIND = {"solve": "solve", "perturbation": "solve", "render": "render",
+EXPECTED_KIND = {"physical": "solve", "solve": "solve", "perturbation": "solve", "render": "render",
                  "validation": "validation"}
 
 
