@@ -253,6 +253,10 @@ class SolveConfig(Strict):
     receiver: Receiver = Receiver(position=(10, 0, 0), direction=(1, 0, 0))
     # the unit of every length (weight: physical's time of flight, time_ns)
     length_unit: Literal["mm", "cm", "m", "um"] = "mm"
+    # weight: physical, solver: forward, ε = 0: where a segment's scatterings are lumped.
+    # joints: at the M − 1 joints (first order in Δs); trapezoid: also half-strength joints
+    # at the source and (ω_R fixed) the receiver (second order; docs/physical.md)
+    placement: Literal["joints", "trapezoid"] = "joints"
     arclength: Optional[float] = Field(None, gt=0.0, allow_inf_nan=False, strict=True)
     sweep: Optional[Sweep] = None
     chain: Optional[Chain] = None     # solver: perturbation only; defaults when absent
@@ -302,6 +306,9 @@ class SolveConfig(Strict):
         if self.weight == "physical" and self.solver != "forward" and self.medium.epsilon == 0.0:
             raise ValueError(f"medium.epsilon: 0 needs solver: forward ({self.solver} draws "
                              "every joint's turn from a density, and ε = 0 is a delta)")
+        if self.placement == "trapezoid" and (self.solver != "forward" or self.medium.epsilon != 0.0):
+            raise ValueError("placement: trapezoid is for weight: physical with solver: forward "
+                             "and medium.epsilon: 0")
         if self.receiver.integrate:
             if self.solver != "forward":
                 raise ValueError("receiver.direction: integrate needs solver: forward")

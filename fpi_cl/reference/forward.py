@@ -54,6 +54,7 @@ class ForwardCase:
     mean: float                    # σ_b Δs
     g: float
     eps: float
+    trapezoid: bool = False        # placement: trapezoid (half-strength end joints)
 
 
 def hg_sample_cos(g, u):
@@ -109,6 +110,35 @@ def log_closing_factor(x, y, k, case: ForwardCase):
     return log_hg(t, np.power(case.g, np.maximum(k, 1).astype(np.float64)))
 
 
+class WalkState:
+    """The walk between joints (pass 2), as the kernel's WalkState."""
+
+    def __init__(self, d, n):
+        self.d = d
+        self.before_a = d.copy()
+        self.seen = np.zeros(n, dtype=np.int64)
+        self.k_a = np.zeros(n, dtype=np.int64)
+        self.k_b = np.zeros(n, dtype=np.int64)
+        self.k_p = np.zeros(n, dtype=np.int64)
+
+
+def walk_joint(w: WalkState, mean: float, counts, dirs, a_index, b_index, case, eps_real):
+    """One joint of pass 2: replay its count, draw its direction if it is a change before
+    the closing pair, note the closing joints' counts."""
+    k = poisson_sample(mean, counts.next(), eps_real)
+    u_c, u_phi = dirs.next(), dirs.next()
+    change = np.ones(k.shape, bool) if case.eps > 0.0 else k > 0
+    seen_new = w.seen + change
+    forward = change & (seen_new < a_index)
+    w.d = np.where(forward[:, None], turn(w.d, k, case, u_c, u_phi), w.d)
+    at_a = change & (seen_new == a_index)
+    w.before_a = np.where(at_a[:, None], w.d, w.before_a)
+    w.k_a = np.where(at_a, k, w.k_a)
+    w.k_b = np.where(change & (seen_new == b_index), k, w.k_b)
+    w.k_p = np.where(change & (seen_new == b_index + 1), k, w.k_p)
+    w.seen = seen_new
+
+
 def forward_log_contribution(case: ForwardCase, paths, seed: int, stream: int = 0,
                              precision: str = "double"):
     """log of each path's contribution without the constant Δs^{−3} e^{−σ_a S}; −inf for 0."""
@@ -118,11 +148,16 @@ def forward_log_contribution(case: ForwardCase, paths, seed: int, stream: int = 
     eps_real = 2.0 ** -53 if precision == "double" else 2.0 ** -24
     integrate = case.omega_r is None
     joints_closure = case.eps > 0.0
+    # joints in draw order, by Poisson mean: the source's and receiver's half-strength
+    # ones with `placement: trapezoid` (the receiver's only with ω_R fixed)
+    half = 0.5 * case.mean
+    lead = [half] if case.trapezoid else []
+    tail = [half] if case.trapezoid and not integrate else []
     # pass 1: how many direction changes each path has
     counts = DrawStream(paths, seed, stream, precision)
     changes = np.zeros(n, dtype=np.int64)
-    for _ in range(m - 1):
-        k = poisson_sample(case.mean, counts.next(), eps_real)
+    for mean in lead + [case.mean] * (m - 1) + tail:
+        k = poisson_sample(mean, counts.next(), eps_real)
         changes += 1 if joints_closure else (k > 0)
     # the closing pair's indices among the changes (1-based), and the pinned one
     a_index = changes - 1 if integrate else changes - 2
@@ -131,37 +166,25 @@ def forward_log_contribution(case: ForwardCase, paths, seed: int, stream: int = 
     # pass 2: the walk
     counts = DrawStream(paths, seed, stream, precision)
     dirs = DrawStream(paths, seed, stream + 1, precision)
-    d = np.broadcast_to(np.asarray(case.omega_s, float), (n, 3)).copy()
+    w = WalkState(np.broadcast_to(np.asarray(case.omega_s, float), (n, 3)).copy(), n)
     known = np.zeros((n, 3))
     n_a = np.zeros(n)
     n_b = np.zeros(n)
     n_p = np.zeros(n)
-    before_a = d.copy()
-    k_a = np.zeros(n, dtype=np.int64)
-    k_b = np.zeros(n, dtype=np.int64)
-    k_p = np.zeros(n, dtype=np.int64)
-    seen = np.zeros(n, dtype=np.int64)
+    for mean in lead:
+        walk_joint(w, mean, counts, dirs, a_index, b_index, case, eps_real)
     for i in range(m):
+        seen = w.seen
         phase = np.where(seen < a_index, 0, np.where(seen == a_index, 1, np.where(seen == b_index, 2, 3)))
-        known += np.where((phase == 0)[:, None], d, 0.0)
+        known += np.where((phase == 0)[:, None], w.d, 0.0)
         n_a += phase == 1
         n_b += phase == 2
         n_p += phase == 3
-        if i == m - 1:
-            break
-        k = poisson_sample(case.mean, counts.next(), eps_real)
-        u_c, u_phi = dirs.next(), dirs.next()
-        change = np.ones(n, bool) if joints_closure else k > 0
-        seen_new = seen + change
-        forward = change & (seen_new < a_index)
-        d_new = turn(d, k, case, u_c, u_phi)
-        d = np.where(forward[:, None], d_new, d)
-        at_a = change & (seen_new == a_index)
-        before_a = np.where(at_a[:, None], d, before_a)
-        k_a = np.where(at_a, k, k_a)
-        k_b = np.where(change & (seen_new == b_index), k, k_b)
-        k_p = np.where(change & (seen_new == b_index + 1), k, k_p)
-        seen = seen_new
+        if i < m - 1:
+            walk_joint(w, case.mean, counts, dirs, a_index, b_index, case, eps_real)
+    for mean in tail:
+        walk_joint(w, mean, counts, dirs, a_index, b_index, case, eps_real)
+    before_a, k_a, k_b, k_p = w.before_a, w.k_a, w.k_b, w.k_p
     u_psi = dirs.next()
     r = np.asarray(case.target, float) - known
     if not integrate:

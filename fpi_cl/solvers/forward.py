@@ -53,7 +53,8 @@ class ForwardSolver(SolverHost):
         return {"FPI_DOUBLE": int(c.precision == "double"), "FPI_CHUNK": CHUNK,
                 "FPI_LANES": self.lanes, "FPI_SEGMENTS": c.segments, "FPI_WEIGHT": 1,
                 "FPI_PHYS_CLOSURE": int(c.medium.epsilon > 0.0),
-                "FPI_PHYS_INTEGRATE": int(c.receiver.integrate), **ws.defines}
+                "FPI_PHYS_INTEGRATE": int(c.receiver.integrate),
+                "FPI_PHYS_TRAPEZOID": int(c.placement == "trapezoid"), **ws.defines}
 
     def case_args(self, bc: BoundaryCondition, seed: int) -> dict:
         m = self.config.medium

@@ -139,8 +139,22 @@ def analog_density(config, count, radius, seed):
     xr = np.asarray(config.receiver.position)
     cone = None if config.receiver.integrate else 0.4
     hits, batch = 0, 250_000
+    trapezoid = config.placement == "trapezoid"
+
+    def turn(d, mean):
+        k = rng.poisson(mean, batch)
+        c = hg_sample_cos(m.g ** np.maximum(k, 1), rng.random(batch))
+        e1, e2 = frame_basis(d)
+        phi = 2 * math.pi * rng.random(batch)
+        turned = c[:, None] * d + np.sqrt(1 - c * c)[:, None] * (
+            np.cos(phi)[:, None] * e1 + np.sin(phi)[:, None] * e2)
+        d = np.where((k > 0)[:, None], turned, d)
+        return d / np.linalg.norm(d, axis=1)[:, None]
+
     for _ in range(count // batch):
         d = np.tile(np.asarray(config.source.direction, float), (batch, 1))
+        if trapezoid:                                   # the half-strength source joint
+            d = turn(d, 0.5 * m.sigma_b * ds)
         x = ds * d
         for _ in range(config.segments - 1):
             k = rng.poisson(m.sigma_b * ds, batch)
@@ -154,6 +168,8 @@ def analog_density(config, count, radius, seed):
             d = np.where((k > 0)[:, None], turned, narrow)
             d /= np.linalg.norm(d, axis=1)[:, None]
             x = x + ds * d
+        if trapezoid and cone is not None:              # and the receiver's
+            d = turn(d, 0.5 * m.sigma_b * ds)
         inside = np.linalg.norm(x - xr, axis=1) < radius
         if cone is not None:
             inside &= d @ np.asarray(config.receiver.direction) > math.cos(cone)
@@ -167,11 +183,13 @@ def analog_density(config, count, radius, seed):
 
 
 @pytest.mark.opencl
-@pytest.mark.parametrize("eps, direction", [
-    (0.0, "integrate"), (0.0, TILTED),
-    pytest.param(0.3, "integrate", marks=pytest.mark.study)], ids=["eps0-integrate", "eps0-fixed", "eps0.3-integrate"])
-def test_forward_solve_agrees_with_the_analog_walk(device, eps, direction):
-    cfg = physical(direction, eps, paths=100_000)
+@pytest.mark.parametrize("eps, direction, placement", [
+    (0.0, "integrate", "joints"), (0.0, TILTED, "joints"), (0.0, "integrate", "trapezoid"),
+    pytest.param(0.0, TILTED, "trapezoid", marks=pytest.mark.study),
+    pytest.param(0.3, "integrate", "joints", marks=pytest.mark.study)],
+    ids=["eps0-integrate", "eps0-fixed", "trapezoid-integrate", "trapezoid-fixed", "eps0.3-integrate"])
+def test_forward_solve_agrees_with_the_analog_walk(device, eps, direction, placement):
+    cfg = physical(direction, eps, paths=100_000, placement=placement)
     got = fpi_cl.solve(cfg, device)[0]
     # a ball of radius 0.5 against n's scale of ~3: its smoothing bias is ~0.3 %, below the
     # analog's own ~4 % standard error
@@ -183,14 +201,16 @@ def test_forward_solve_agrees_with_the_analog_walk(device, eps, direction):
 
 
 @pytest.mark.opencl
-@pytest.mark.parametrize("eps, direction", [(0.0, "integrate"), (0.0, TILTED), (0.3, "integrate"),
-                                            (0.3, TILTED)])
-def test_forward_kernel_equals_its_mirror(device, eps, direction):
-    cfg = parse_solve_config(physical(direction, eps, paths=4096))
+@pytest.mark.parametrize("eps, direction, placement", [
+    (0.0, "integrate", "joints"), (0.0, TILTED, "joints"), (0.3, "integrate", "joints"),
+    (0.3, TILTED, "joints"), (0.0, "integrate", "trapezoid"), (0.0, TILTED, "trapezoid")])
+def test_forward_kernel_equals_its_mirror(device, eps, direction, placement):
+    cfg = parse_solve_config(physical(direction, eps, paths=4096, placement=placement))
     got = fpi_cl.solve(cfg, device)[0]
     bc = boundary_conditions(cfg)[0]
     case = ForwardCase(SEGMENTS, np.asarray(RECEIVER) / bc.ds, np.array([1.0, 0, 0]),
-                       None if direction == "integrate" else np.asarray(direction), bc.ds, 0.5, eps)
+                       None if direction == "integrate" else np.asarray(direction), bc.ds, 0.5, eps,
+                       placement == "trapezoid")
     lw = forward_log_contribution(case, np.arange(4096), 7) - 3 * math.log(bc.ds) - 0.01 * ARCLENGTH
     w = np.exp(lw)
     # ε > 0: the closing joints' K is the kernel's table (≤ 2e-6 in log K per joint), the
@@ -244,6 +264,7 @@ def test_time_of_flight_and_unreachable_receivers(device):
     (dict(solver="perturbation"), "does not take weight: physical"),
     (dict(sweep=dict(receiver_angle_deg=[0.0, 90.0])), "sweep.receiver_angle_deg"),
     (dict(medium=dict(sigma_b=1.0, g=1.0)), "medium.g: must be < 1"),
+    (dict(placement="trapezoid", medium=dict(sigma_b=1.0, g=0.9, epsilon=0.1)), "placement: trapezoid"),
 ])
 def test_physical_configs_refuse_what_they_cannot_mean(change, message):
     cfg = physical("integrate", 0.0)

@@ -11,9 +11,17 @@
 //                       1: every joint turns (vMF(1/ε²) when k = 0), the closing pair is
 //                          the last two tangents, weighed by the full K;
 //   FPI_PHYS_INTEGRATE  1: the receiver direction is integrated (n(x_R, S));
-//                       0: it is ω_R, and the last change's output is pinned to it.
-// Draws: stream `stream`, one uniform per joint (its count k, read twice: once to count
+//                       0: it is ω_R, and the last change's output is pinned to it;
+//   FPI_PHYS_TRAPEZOID  1 (`placement: trapezoid`, ε = 0): half-strength joints (mean
+//                          σ_b Δs/2) at the source and, with ω_R fixed, at the receiver:
+//                          the trapezoidal rule for the Poisson process of scatterings,
+//                          second order in Δs where the joints alone are first order.
+// Draws (in joint order): stream `stream`, one uniform per joint (its count k, read twice: once to count
 // the changes, once on the walk); stream + 1, two per joint (cos θ, azimuth), then ψ.
+#ifndef FPI_PHYS_TRAPEZOID
+#define FPI_PHYS_TRAPEZOID 0
+#endif
+
 #include "real.clh"
 #include "frame.clh"
 #include "philox.clh"
@@ -53,23 +61,68 @@ inline realv log_closing_factor(vec3 x, vec3 y, realv k, const PhysicalParams *p
 #endif
 }
 
+// The walk's state between joints (pass 2).
+typedef struct {
+    vec3 d;            // the current direction
+    vec3 before_a;     // the direction into the closing pair's first joint
+    realv seen;        // direction changes so far
+    realv k_a, k_b, k_p;
+} WalkState;
+
+// Whether a joint with k scatterings changes the direction (ε > 0: every joint turns).
+inline maskv is_change(realv k)
+{
+#if FPI_PHYS_CLOSURE
+    return MASK_ALL;
+#else
+    return k > R(0.0);
+#endif
+}
+
+// One joint of pass 2 (Poisson mean `mean`): replay its count, draw its direction if it is
+// a change before the closing pair, note the closing joints' counts.
+inline void walk_joint(WalkState *w, real mean, DrawStream *counts, DrawStream *dirs,
+                       realv a_index, realv b_index, const PhysicalParams *pp)
+{
+    realv k = poisson_sample(mean, draws_next(counts));
+    realv u_c = draws_next(dirs), u_phi = draws_next(dirs);
+    maskv change = is_change(k);
+    realv seen_new = w->seen + (change ? (realv)(R(1.0)) : (realv)(R(0.0)));
+    maskv forward = change && seen_new < a_index;
+    w->d = v3_select(forward, forward_turn(w->d, k, pp, u_c, u_phi), w->d);
+    maskv at_a = change && seen_new == a_index;
+    w->before_a = v3_select(at_a, w->d, w->before_a);
+    w->k_a = at_a ? k : w->k_a;
+    w->k_b = (change && seen_new == b_index) ? k : w->k_b;
+    w->k_p = (change && seen_new == b_index + R(1.0)) ? k : w->k_p;
+    w->seen = seen_new;
+}
+
+inline realv count_change(real mean, DrawStream *counts)
+{
+    return is_change(poisson_sample(mean, draws_next(counts))) ? (realv)(R(1.0)) : (realv)(R(0.0));
+}
+
 // log of each lane's contribution without the host's Δs^{-3} e^{-σ_a S}; -inf for 0.
+// Joints in draw order: the source's (FPI_PHYS_TRAPEZOID, mean/2), the M − 1 interior
+// ones (mean), the receiver's (FPI_PHYS_TRAPEZOID with ω_R fixed, mean/2).
 inline realv forward_log_contribution(ulong first, uint key_lo, uint key_hi, uint stream,
                                       vec3 target, vec3 omega_s, vec3 omega_r,
                                       const PhysicalParams *pp, const WeightParams *wp)
 {
     DrawStream counts, dirs;
+    real end_mean = R(0.5) * pp->mean;      // the half-strength end joints (trapezoid)
     // pass 1: how many direction changes each path has
     draws_init(&counts, first, key_lo, key_hi, stream);
     realv changes = (realv)(R(0.0));
-    for (int j = 0; j < FPI_SEGMENTS - 1; ++j) {
-        realv k = poisson_sample(pp->mean, draws_next(&counts));
-#if FPI_PHYS_CLOSURE
-        changes += R(1.0);
-#else
-        changes += k > R(0.0) ? (realv)(R(1.0)) : (realv)(R(0.0));
+#if FPI_PHYS_TRAPEZOID
+    changes += count_change(end_mean, &counts);
 #endif
-    }
+    for (int j = 0; j < FPI_SEGMENTS - 1; ++j)
+        changes += count_change(pp->mean, &counts);
+#if FPI_PHYS_TRAPEZOID && !FPI_PHYS_INTEGRATE
+    changes += count_change(end_mean, &counts);
+#endif
 #if FPI_PHYS_INTEGRATE
     realv a_index = changes - R(1.0);
 #else
@@ -79,34 +132,29 @@ inline realv forward_log_contribution(ulong first, uint key_lo, uint key_hi, uin
     // pass 2: the walk, replaying the counts
     draws_init(&counts, first, key_lo, key_hi, stream);
     draws_init(&dirs, first, key_lo, key_hi, stream + 1u);
-    vec3 d = omega_s, known = v3_zero(), before_a = omega_s;
-    realv n_a = (realv)(R(0.0)), n_b = n_a, n_p = n_a, k_a = n_a, k_b = n_a, k_p = n_a;
-    realv seen = n_a;
-    for (int i = 0; i < FPI_SEGMENTS; ++i) {
-        maskv known_run = seen < a_index;
-        known = v3_add(known, v3_select(known_run, d, v3_zero()));
-        n_a += seen == a_index ? (realv)(R(1.0)) : (realv)(R(0.0));
-        n_b += seen == b_index ? (realv)(R(1.0)) : (realv)(R(0.0));
-        n_p += seen > b_index ? (realv)(R(1.0)) : (realv)(R(0.0));
-        if (i == FPI_SEGMENTS - 1)
-            break;
-        realv k = poisson_sample(pp->mean, draws_next(&counts));
-        realv u_c = draws_next(&dirs), u_phi = draws_next(&dirs);
-#if FPI_PHYS_CLOSURE
-        maskv change = MASK_ALL;
-#else
-        maskv change = k > R(0.0);
+    WalkState w;
+    w.d = omega_s;
+    w.before_a = omega_s;
+    w.seen = w.k_a = w.k_b = w.k_p = (realv)(R(0.0));
+    vec3 known = v3_zero();
+    realv n_a = (realv)(R(0.0)), n_b = n_a, n_p = n_a;
+#if FPI_PHYS_TRAPEZOID
+    walk_joint(&w, end_mean, &counts, &dirs, a_index, b_index, pp);
 #endif
-        realv seen_new = seen + (change ? (realv)(R(1.0)) : (realv)(R(0.0)));
-        maskv forward = change && seen_new < a_index;
-        d = v3_select(forward, forward_turn(d, k, pp, u_c, u_phi), d);
-        maskv at_a = change && seen_new == a_index;
-        before_a = v3_select(at_a, d, before_a);
-        k_a = at_a ? k : k_a;
-        k_b = (change && seen_new == b_index) ? k : k_b;
-        k_p = (change && seen_new == b_index + R(1.0)) ? k : k_p;
-        seen = seen_new;
+    for (int i = 0; i < FPI_SEGMENTS; ++i) {
+        maskv known_run = w.seen < a_index;
+        known = v3_add(known, v3_select(known_run, w.d, v3_zero()));
+        n_a += w.seen == a_index ? (realv)(R(1.0)) : (realv)(R(0.0));
+        n_b += w.seen == b_index ? (realv)(R(1.0)) : (realv)(R(0.0));
+        n_p += w.seen > b_index ? (realv)(R(1.0)) : (realv)(R(0.0));
+        if (i < FPI_SEGMENTS - 1)
+            walk_joint(&w, pp->mean, &counts, &dirs, a_index, b_index, pp);
     }
+#if FPI_PHYS_TRAPEZOID && !FPI_PHYS_INTEGRATE
+    walk_joint(&w, end_mean, &counts, &dirs, a_index, b_index, pp);
+#endif
+    vec3 before_a = w.before_a;
+    realv k_a = w.k_a, k_b = w.k_b, k_p = w.k_p;
     realv u_psi = draws_next(&dirs);
     vec3 r = v3_sub(target, known);
 #if !FPI_PHYS_INTEGRATE
