@@ -76,6 +76,7 @@ class Row:
     mcx_delay: float
     fpi: dict          # M -> (value, stderr)
     extrapolated: tuple
+    ess: dict = None   # M -> effective sample size of fpi-cl's estimate
 
     def relative(self, value, stderr):
         """(fpi − mcx)/mcx and its standard error."""
@@ -154,7 +155,7 @@ def run_crosscheck(config: SolveConfig, device=None, segments=DEFAULT_SEGMENTS,
     mcx_value = interpolate_log(mcx.path_lengths, mcx.value[0], at)
     mcx_err = mcx_value * np.interp(at, mcx.path_lengths,
                                     mcx.stderr[0] / np.maximum(mcx.value[0], 1e-300))
-    fpi = {}
+    fpi, ess = {}, {}
     base = config.model_dump(mode="json", exclude_none=True)
     base["receiver"]["position"] = [float(c) for c in
                                     np.asarray(config.source.position) + rot.T @ receiver_voxel]
@@ -169,12 +170,13 @@ def run_crosscheck(config: SolveConfig, device=None, segments=DEFAULT_SEGMENTS,
                                          (10 ** r.log10) * (r.rel_stderr or math.nan)
                                          if r.log10 is not None else math.nan)
                            for r in results}
+        ess[int(count)] = {r.arclength: r.ess for r in results}
     rows = []
     for i, s in enumerate(centres):
         values = {mm: fpi[mm][float(s)] for mm in fpi}
         rows.append(Row(float(s), time_of_flight_ns(config, float(s)) or 0.0, float(mcx_value[i]),
                         float(mcx_err[i]), float(np.interp(s, mcx.path_lengths, delay)),
-                        values, richardson(values)))
+                        values, richardson(values), {mm: ess[mm][float(s)] for mm in ess}))
     warnings = []
     ratio = mcx.totals / mcx.expected_totals
     if np.any(np.abs(ratio - 1.0) > 0.01):
@@ -216,6 +218,10 @@ def format_markdown(out: dict) -> str:
                  f"at {out['receiver_mcx_frame']} in its frame), read {np.mean([r.mcx_delay for r in out['rows']]):.3f} mm "
                  f"later (its booking delay); Σ n dV / e^(−μa S) per gate: "
                  f"{min(out['mcx_totals_ratio']):.4f}–{max(out['mcx_totals_ratio']):.4f}.")
+    low = min((r.ess[m], r.arclength, m) for r in out["rows"] for m in ms)
+    lines.append(f"fpi-cl's forward solver: lowest effective sample size {low[0]:.3g} (S = {low[1]:g}, "
+                 f"M = {low[2]}); below ~100 its error bar is not reliable (heavy-tailed weights "
+                 "read low while looking precise).")
     lines += [f"warning: {w}" for w in out.get("warnings", [])]
     return "\n".join(lines) + "\n"
 
@@ -226,7 +232,8 @@ def to_json(out: dict) -> dict:
         d = {"arclength": r.arclength, "time_ns": r.time_ns, "mcx": r.mcx,
              "mcx_stderr": r.mcx_stderr, "mcx_delay": r.mcx_delay,
              "fpi": {str(m): {"value": v, "stderr": e} for m, (v, e) in r.fpi.items()},
-             "extrapolated": {"value": r.extrapolated[0], "stderr": r.extrapolated[1]}}
+             "extrapolated": {"value": r.extrapolated[0], "stderr": r.extrapolated[1]},
+             "ess": {str(m): e for m, e in (r.ess or {}).items()}}
         d["relative"] = {str(m): dict(zip(("value", "stderr"), r.relative(*r.fpi[m]))) for m in r.fpi}
         d["relative"]["extrapolated"] = dict(zip(("value", "stderr"), r.relative(*r.extrapolated)))
         rows.append(d)
