@@ -237,6 +237,13 @@ def _scatter(rng, u, v, w, g_par):
     return turn_soa(u, v, w, mu, phi.astype(np.float64))
 
 
+def _compact(mask, *arrays):
+    """The arrays restricted to the photons still walking (once a quarter have stopped, so
+    the vector work shrinks with them)."""
+    keep = np.flatnonzero(mask)
+    return tuple(a[keep] for a in arrays)
+
+
 def _start(n, direction):
     d = np.asarray(direction, float)
     d = d / np.linalg.norm(d)
@@ -280,13 +287,11 @@ def continuous_end_points(rng, medium: Medium, targets: np.ndarray,
             tn[hit] = t[rows[hit], gate[hit]]
             hit = hit[tn[hit] < s1[hit]]
         alive = gate < n_gates
-        n_alive = np.count_nonzero(alive)
-        if n_alive == 0:
+        if not alive.any():
             break
-        if n_alive < 0.75 * m:
-            keep = np.flatnonzero(alive)
-            x, y, z, u, v, w = x[keep], y[keep], z[keep], u[keep], v[keep], w[keep]
-            s, s1, ell, gate, ident, rows = s[keep], s1[keep], ell[keep], gate[keep], ident[keep], rows[keep]
+        if np.count_nonzero(alive) < 0.75 * m:
+            x, y, z, u, v, w, s, s1, ell, gate, ident, rows = _compact(
+                alive, x, y, z, u, v, w, s, s1, ell, gate, ident, rows)
         x += ell * u
         y += ell * v
         z += ell * w
@@ -377,13 +382,10 @@ def discrete_end_points(rng, medium: Medium, n: int, path_length: float, segment
             out[ident[new], 1] = y[new] + rest * v[new]
             out[ident[new], 2] = z[new] + rest * w[new]
         waiting = j < n_nodes
-        n_wait = np.count_nonzero(waiting)
-        if n_wait == 0:
+        if not waiting.any():
             break
-        if n_wait < 0.75 * m:
-            keep = np.flatnonzero(waiting)
-            x, y, z, u, v, w = x[keep], y[keep], z[keep], u[keep], v[keep], w[keep]
-            s, j, ident = s[keep], j[keep], ident[keep]
+        if np.count_nonzero(waiting) < 0.75 * m:
+            x, y, z, u, v, w, s, j, ident = _compact(waiting, x, y, z, u, v, w, s, j, ident)
     return out
 
 
