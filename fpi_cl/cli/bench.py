@@ -27,6 +27,14 @@ def bench(ctx, device_spec, segments, paths, precision, time_to_error, fmt):
     from fpi_cl.studies import bench as benchmod    # looked up now: tests replace it
     from fpi_cl.io.output import format_rows_json, format_rows_table
 
+    from fpi_cl.io.provenance import RunClock
+    clock = RunClock()
+
+    def show(rows):
+        if fmt == "json":
+            return format_rows_json(_with_provenance(rows, device_spec, clock))
+        return format_rows_table(rows)
+
     kwargs = {"device": device_spec, "paths": paths, "echo": echo_err}   # notes: stdout stays data
     if segments is not None:
         kwargs["segments"] = segments
@@ -44,10 +52,23 @@ def bench(ctx, device_spec, segments, paths, precision, time_to_error, fmt):
     except (Interrupted, KeyboardInterrupt) as err:
         rows = list(err.finished) if isinstance(err, Interrupted) else []
         if rows:
-            click.echo(format_rows_json(rows) if fmt == "json" else format_rows_table(rows), nl=False)
+            click.echo(show(rows), nl=False)
         click.echo(f"interrupted: {len(rows)} measurements finished", err=True)
         ctx.exit(EXIT_INTERRUPTED)
-    click.echo(format_rows_json(rows) if fmt == "json" else format_rows_table(rows), nl=False)
+    click.echo(show(rows), nl=False)
+
+
+def _with_provenance(rows, device_spec, clock):
+    """Each JSON row with the run's record (bench has no config: run_record's part)."""
+    from fpi_cl.errors import NoDeviceError, UserError
+    from fpi_cl.io.provenance import run_record
+    try:
+        from fpi_cl.device.opencl import open_device
+        dev = open_device(device_spec)
+    except (NoDeviceError, UserError):
+        dev = None
+    record = run_record(dev, clock, command="bench")
+    return [{**row, "provenance": record} for row in rows]
 
 
 COMMANDS = [bench]

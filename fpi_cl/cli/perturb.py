@@ -45,7 +45,7 @@ def perturb_diagnostics(ctx, config, out_dir, device_spec, seed, quick, settings
     dev = open_device(device_spec)
     try:
         summary = run_diagnostics(cfg, dev, out, QUICK if quick else Sizes(),
-                                  echo=lambda m: click.echo(m, err=True))
+                                  echo=lambda m: click.echo(m, err=True), config_file=config)
     except KeyboardInterrupt:
         click.echo("interrupted: files already written are complete, the rest are missing", err=True)
         ctx.exit(EXIT_INTERRUPTED)
@@ -95,7 +95,8 @@ def perturb_coiling(ctx, config, out_dir, device_spec, segments, precision, max_
     dev = open_device(device_spec)
     try:
         coiling_study(cfg, dev, out, segments or (18, 66), precisions, checkpoints, chains,
-                      gen_checkpoints, annealing, echo=lambda m: click.echo(m, err=True))
+                      gen_checkpoints, annealing, echo=lambda m: click.echo(m, err=True),
+                      config_file=config)
     except KeyboardInterrupt:
         click.echo(f"interrupted: {out}/{stem}.csv holds the rows that finished", err=True)
         ctx.exit(EXIT_INTERRUPTED)

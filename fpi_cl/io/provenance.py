@@ -1,6 +1,8 @@
 """Provenance of an output (docs/method.md §7): what made a number, so it can be traced to
 its run. The same record goes into solve JSON (each result's `provenance`) and CSV (a `#`
-header comment), validation.json (each study's) and a render's NAME.json and EXR headers:
+header comment), validation.json (each study's), a render's NAME.json and EXR headers,
+perturb-diagnostics' summary.json and perturb-coiling's rows (`provenance`), and the Python
+API's results (`.provenance`); bench's rows carry `run_record`, the config-free part:
 
   fpi_cl_version  the package version (fpi_cl.__version__)
   config          the resolved config (every default filled in; it reads back, through the
@@ -54,6 +56,15 @@ def device_info(device) -> Optional[dict]:
     if dev is None or isinstance(dev, str):     # a Dask pool's device is its workers' label
         return None if dev is None else {"name": dev, "platform": None, "type": None}
     return {"name": dev.name.strip(), "platform": dev.platform.name.strip(), "type": device_type(dev)}
+
+
+def run_record(device, clock: RunClock, **extra) -> dict:
+    """The part of a provenance record that needs no config (fpi-cl bench's rows: each
+    measurement has its own): version, device, start, wall seconds, host, python."""
+    from fpi_cl import __version__
+    return {"fpi_cl_version": __version__, "device": device_info(device),
+            "started_utc": clock.started_utc, "wall_seconds": clock.wall_seconds(),
+            "host": platform.node(), "python": platform.python_version(), **extra}
 
 
 def provenance(config, device, clock: RunClock, config_file: Optional[str] = None,

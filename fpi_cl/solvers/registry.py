@@ -53,6 +53,8 @@ def solve(config, device=None, paths: Optional[int] = None, seed: Optional[int] 
     (the CLI's bar). Raises Interrupted on Ctrl-C with the finished conditions' results
     (a SolveResults too)."""
     from fpi_cl.device.opencl import Device, open_device
+    from fpi_cl.io.provenance import RunClock, provenance
+    clock = RunClock()
     cfg = as_config(config)
     updates = {k: v for k, v in (("paths", paths), ("seed", seed)) if v is not None}
     if updates:
@@ -68,7 +70,9 @@ def solve(config, device=None, paths: Optional[int] = None, seed: Optional[int] 
         for bc in bcs:
             results.append(solver.run(bc, cfg.paths, cfg.seed, hook))
     except KeyboardInterrupt:
+        results.provenance = provenance(cfg, dev, clock, interrupted=True)
         raise Interrupted(results) from None
     finally:
         hook.close()
+    results.provenance = provenance(cfg, dev, clock)
     return results

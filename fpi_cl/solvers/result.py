@@ -92,6 +92,7 @@ class SolveResults(list):
         self.swept_angle = bool(receiver_angle_deg)
         self.angle_grid = [float(a) for a in receiver_angle_deg] if receiver_angle_deg else [0.0]
         self.config = config
+        self.provenance = None   # fpi_cl.solve sets it: the run's record (fpi_cl/io/provenance.py)
 
     @classmethod
     def for_config(cls, cfg, results=()) -> "SolveResults":

@@ -394,8 +394,11 @@ def check_diagnostics_config(config: SolveConfig, source: str = "config") -> Non
 
 
 def run_diagnostics(config: SolveConfig, device, out_dir, sizes: Sizes = Sizes(),
-                    echo: Callable[[str], None] = print) -> dict:
-    """Appendix C (C.1, C.2, C.3) and τ_int of log W; returns the summary (also written)."""
+                    echo: Callable[[str], None] = print, config_file=None) -> dict:
+    """Appendix C (C.1, C.2, C.3) and τ_int of log W; returns the summary (also written,
+    with its provenance)."""
+    from fpi_cl.io.provenance import RunClock, provenance
+    clock = RunClock()
     check_diagnostics_config(config)
     from fpi_cl.analytic.random_flight import log_normaliser
     from fpi_cl.io.output import write_atomic
@@ -533,6 +536,7 @@ def run_diagnostics(config: SolveConfig, device, out_dir, sizes: Sizes = Sizes()
                "count_independent", "expected_independent"], rows)
     summary["c3"] = c3
     summary["seconds"] = time.perf_counter() - t0
+    summary["provenance"] = provenance(config, device, clock, config_file)
     write_atomic(out / "summary.json", json.dumps(_jsonable(summary), indent=2, allow_nan=False) + "\n")
     return summary
 
@@ -647,13 +651,16 @@ COILING_COLUMNS = ["segments", "weight", "precision", "solver", "seed_kind", "bu
 def coiling_study(config: SolveConfig, device, out_dir, segments=(18, 66),
                   precisions=("float", "double"), checkpoints=COILING_CHECKPOINTS,
                   chains: int = COILING_CHAINS, generation_checkpoints=None,
-                  annealing: bool = True, echo: Callable[[str], None] = print) -> list[dict]:
+                  annealing: bool = True, echo: Callable[[str], None] = print,
+                  config_file=None) -> list[dict]:
     """Chains against generation as paths grow: for each M and precision, generation and
     chains from generated seeds with and without re-projection, and (first precision)
     chains from one smooth seed without burn-in, the prior work's set-up, and the
     annealed-importance-sampling reference (`annealed_estimate`). Writes
     coiling[_PRECISION].csv, .json and .png (the suffix when one precision is run)."""
     from fpi_cl.io.output import write_atomic
+    from fpi_cl.io.provenance import RunClock, provenance
+    clock = RunClock()
     ch = _chain_settings(config)
     reproject = ch.reproject_every or 100
     rows: list[dict] = []
@@ -690,7 +697,9 @@ def coiling_study(config: SolveConfig, device, out_dir, segments=(18, 66),
         cfg = c3_config(config, C3_ARCLENGTHS[0], segments=m, precision=precisions[0])
         relaxation(cfg, device, out / f"{stem}_relaxation_m{m}", echo=echo)
     plot_coiling(rows, out / f"{stem}.png")
-    write_atomic(out / f"{stem}.json", json.dumps(_jsonable(rows), indent=2, allow_nan=False) + "\n")
+    record = provenance(config, device, clock, config_file)
+    write_atomic(out / f"{stem}.json", json.dumps(_jsonable([{**r, "provenance": record} for r in rows]),
+                                                  indent=2, allow_nan=False) + "\n")
     return rows
 
 

@@ -238,3 +238,14 @@ def test_example_script_runs(tmp_path, monkeypatch, capsys):
     assert "4 conditions, 16384 of 16384 paths reported" in out
     assert "render (3, 4)" in out and "files {}" in out
     assert not any(tmp_path.iterdir())
+
+
+@pytest.mark.opencl
+def test_solve_results_carry_the_runs_provenance(device):
+    cfg = dict(weight="fpi-sw", segments=5, arclength=8.0, paths=2048, seed=9,
+               medium=dict(sigma_b=0.5), receiver=dict(position=[4, 1, 0], direction=[1, 0, 0]))
+    results = fpi_cl.solve(cfg, device)
+    record = results.provenance
+    assert record["fpi_cl_version"] == fpi_cl.__version__ and record["seed"] == 9
+    assert record["config_file"] is None and record["wall_seconds"] > 0
+    assert fpi_cl.parse_solve_config(record["config"]) == fpi_cl.parse_solve_config(cfg)

@@ -439,6 +439,11 @@ def test_bench_wiring(fake_bench):
     assert [r["segments"] for r in rows] == [6, 18, 66] and rows[0]["ratio"] is None
     assert rows[-1]["seconds_to_5_percent"] == 90.0
     assert "measuring" in result.stderr
+    # each JSON row carries the run's record (bench has no config, so no config or seed)
+    record = rows[0]["provenance"]
+    assert all(r["provenance"] == record for r in rows)
+    assert record["fpi_cl_version"] == fpi_cl.__version__ and record["command"] == "bench"
+    assert record["device"]["name"] and record["wall_seconds"] > 0
 
     result = invoke("bench", "--precision", "both", "--no-time-to-error")
     assert result.exit_code == 0, result.output

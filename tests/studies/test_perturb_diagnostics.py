@@ -132,6 +132,8 @@ def test_perturb_diagnostics_command_writes_every_part(tmp_path):
     assert all(v["p_value"] > 1e-4 for v in summary["c3"].values())
     assert summary["autocorrelation"]["tau_int_log_w"] >= 1.0
     assert set(summary["c1"]) == {"1000", "2000", "5000"}
+    assert summary["provenance"]["config_file"] == str(CONFIG)
+    assert summary["provenance"]["seed"] == summary["provenance"]["config"]["seed"]
     assert "tau_int(log W)" in result.stdout
 
 
@@ -141,6 +143,9 @@ def test_perturb_coiling_command_small(tmp_path):
                      "--precision", "float", "--max-paths", "4e4", "--chains", "16", "--no-annealing")
     assert result.exit_code == 0, result.output
     rows = json.loads((tmp_path / "coiling_float.json").read_text())
+    record = rows[0]["provenance"]
+    assert record["config_file"] == str(CONFIG) and record["fpi_cl_version"]
+    assert all(r["provenance"] == record for r in rows)
     kinds = {(r["solver"], r["seed_kind"], r["reproject_every"]) for r in rows}
     assert kinds == {("generation", "", ""), ("perturbation", "generated", 100),
                      ("perturbation", "generated", 0), ("perturbation", "smooth", 100)}
