@@ -67,6 +67,8 @@ def render(config, device=None, out=None, progress=None, paths_per_pixel: Option
     Ctrl-C after the first pass returns the passes done (statistics["interrupted"]);
     before it, raises Interrupted([])."""
     from fpi_cl.device.opencl import Device, open_device
+    from fpi_cl.io.provenance import RunClock, provenance
+    clock = RunClock()
     scene = prepare_scene(config, paths_per_pixel, seed, settings)
     cols, rows = scene.config.receiver.pixels
     dev = device if isinstance(device, Device) else open_device(device)
@@ -79,6 +81,8 @@ def render(config, device=None, out=None, progress=None, paths_per_pixel: Option
         if out is None:
             result = Renderer(scene.config, dev, media=scene.media).run(hook, time_limit)
             files, statistics = {}, result.sidecar(scene.source)
+            # what the sidecar would carry had it been written
+            statistics["provenance"] = provenance(scene.config, dev, clock, scene.source)
         else:
             files, _, result = render_scene(scene, dev, out, hook, time_limit)
             # what was written, the EXR's scale and the file names included

@@ -217,6 +217,10 @@ def test_render_returns_what_the_cli_writes_and_writes_nothing_itself(tmp_path, 
         assert images.statistics[key] == side[key], key
     assert images.ess.shape == (3, 5)
     assert images.statistics["error"]["ess_quantiles"]["min"] == images.ess.min()
+    # the record the sidecar would carry: same keys as the CLI's, this run's seed and config
+    record = images.statistics["provenance"]
+    assert set(record) == set(side["provenance"]) and record["seed"] == side["provenance"]["seed"]
+    assert record["config"] == side["provenance"]["config"] and record["wall_seconds"] > 0
 
     written = fpi_cl.render(config, device=device, out=tmp_path / "api")
     assert sorted(p.name for p in (tmp_path / "api").iterdir()) == \
