@@ -236,12 +236,12 @@ def check_weight_range(config: SolveConfig, bcs) -> None:
                             f"(σ_b {m.sigma_b:g}, μ {m.mu:g}); use a larger σ_b")
     if config.weight == "physical" and bcs:
         from fpi_cl.model.physical import POISSON_MEAN_CEILING, poisson_mean
-        m = config.medium
-        mean = poisson_mean(m.sigma_b, max(bc.ds for bc in bcs))
+        m, ds = config.medium, max(bc.ds for bc in bcs)
+        mean = poisson_mean(m.sigma_b, ds)
         if not mean <= POISSON_MEAN_CEILING:
             raise UserError(f"medium: σ_b Δs = {mean:.3g} scatterings per segment exceeds "
                             f"{POISSON_MEAN_CEILING:g} (σ_b {m.sigma_b:g}, Δs = S/M up to "
-                            f"{max(bc.ds for bc in bcs):.3g}): use more segments")
+                            f"{ds:.3g}): use more segments")
     if config.weight != "fpi-rt" or not bcs:
         return
     m = config.medium

@@ -13,13 +13,12 @@ from typing import Callable, Optional
 import numpy as np
 
 from fpi_cl.config.solve import LENGTH_UNITS, SolveConfig
-from fpi_cl.device.host import first_launch_items, reduce_rows
 from fpi_cl.model import records as logsum
 from fpi_cl.model.geometry import BoundaryCondition
 from fpi_cl.model.physical import poisson_mean
-from fpi_cl.model.records import CHUNK, pow2_at_least
+from fpi_cl.model.records import CHUNK
 from fpi_cl.model.weights import WeightSetup, weight_setup
-from fpi_cl.solvers.generation import SolverHost
+from fpi_cl.solvers.generation import GenerationSolver, seed_args
 from fpi_cl.solvers.result import Result, infeasible_result
 
 
@@ -39,14 +38,12 @@ def reachable(config: SolveConfig, bc: BoundaryCondition) -> bool:
     return bc.feasible
 
 
-class ForwardSolver(SolverHost):
-    """Runs the `forward` kernel for one config on one device."""
+class ForwardSolver(GenerationSolver):
+    """Runs the `forward` kernel for one config on one device: the generation solver's
+    launch and reduction (GenerationSolver.reduce), with the forward walk's arguments."""
 
     PROGRAM = "forward.cl"
-
-    def __init__(self, config: SolveConfig, device, lanes: Optional[int] = None):
-        super().__init__(config, device, lanes)
-        self.group = None
+    KERNEL = "forward"
 
     def defines(self, ws: WeightSetup) -> dict:
         c = self.config
@@ -56,14 +53,14 @@ class ForwardSolver(SolverHost):
                 "FPI_PHYS_INTEGRATE": int(c.receiver.integrate),
                 "FPI_PHYS_TRAPEZOID": int(c.placement == "trapezoid"), **ws.defines}
 
-    def case_args(self, bc: BoundaryCondition, seed: int) -> dict:
+    def condition_args(self, bc: BoundaryCondition, seed: int) -> dict:
         m = self.config.medium
         target = (np.asarray(bc.receiver_position) - np.asarray(bc.source_position)) / bc.ds
         omega_r = (0.0, 0.0, 1.0) if self.config.receiver.integrate else bc.receiver_direction
         kappa = 1.0 / m.epsilon ** 2 if m.epsilon > 0.0 else 0.0
         return {"target4": target, "omega_s4": bc.source_direction, "omega_r4": omega_r,
                 "phys_mean": poisson_mean(m.sigma_b, bc.ds), "phys_g": m.g, "phys_kappa": kappa,
-                "key_lo": seed & 0xFFFFFFFF, "key_hi": seed >> 32, "stream": 0}
+                "stream": 0, **seed_args(seed)}
 
     def run(self, bc: BoundaryCondition, paths: int, seed: int,
             progress: Optional[Callable[[int], None]] = None) -> Result:
@@ -78,16 +75,7 @@ class ForwardSolver(SolverHost):
             r.extra.update(extra)
             return r
         ws = weight_setup(self.config, bc)
-        kernel = self.kernel(ws, "forward")
-        if self.group is None:
-            self.group = self.host.work_group(kernel, self.config.work_group_size)
-        group = self.group
-        items = -(-paths // CHUNK)
-        run = reduce_rows(self.host, kernel, {"n_paths": paths, **self.case_args(bc, seed),
-                                              **self.weight_args(ws)},
-                          rows=1, row_items=max(group, pow2_at_least(items)), row_samples=paths,
-                          total_items=items, group=group, first_arg="first_chunk",
-                          size=first_launch_items(self.config.batch_paths, group), progress=progress)
+        run = self.reduce(bc, ws, paths, seed, progress=progress)
         self.last_kernel_seconds = run.kernel_seconds
         est = logsum.estimate(run.records[0], ws.log_scale)
         warning = est.warning
@@ -98,4 +86,3 @@ class ForwardSolver(SolverHost):
         return Result(bc.arclength, bc.receiver_angle_deg, est.value, est.log10, est.rel_stderr,
                       est.ess, est.paths, est.valid_fraction, True, seconds, warning,
                       paths / seconds if seconds > 0 else None, extra)
-

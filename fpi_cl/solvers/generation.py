@@ -88,12 +88,14 @@ class SolverHost:
 class GenerationSolver(SolverHost):
     """Runs the `generate` kernel for one config on one device."""
 
+    KERNEL = "generate"     # the program's reduction kernel (generate_kernel.clh's layout)
+
     def __init__(self, config: SolveConfig, device, lanes: Optional[int] = None):
         super().__init__(config, device, lanes)
         self.group = None
 
     def generate_kernel(self, ws: WeightSetup):
-        k = self.kernel(ws, "generate")
+        k = self.kernel(ws, self.KERNEL)
         if self.group is None:
             self.group = self.host.work_group(k, self.config.work_group_size)
         return k
@@ -107,6 +109,10 @@ class GenerationSolver(SolverHost):
         run = self.reduce(bc, ws, paths, seed, progress=progress)
         self.last_kernel_seconds = run.kernel_seconds
         return generation_result(self.config, bc, ws, run.records[0], paths, run.seconds)
+
+    def condition_args(self, bc: BoundaryCondition, seed: int) -> dict:
+        """The kernel's arguments for one condition (besides the weights')."""
+        return self.bc_args(bc, seed, 0)
 
     def reduce(self, bc: BoundaryCondition, ws: WeightSetup, paths: int, seed: int,
                block_items: Optional[int] = None, block: int = 0,
@@ -126,7 +132,7 @@ class GenerationSolver(SolverHost):
             row_items, first = block_items, block
             count = min(block_items, items - block * block_items)
         samples = min(paths - first * row_items * CHUNK, row_items * CHUNK)
-        return reduce_rows(self.host, kernel, {"n_paths": paths, **self.bc_args(bc, seed, 0),
+        return reduce_rows(self.host, kernel, {"n_paths": paths, **self.condition_args(bc, seed),
                                                **self.weight_args(ws)},
                            rows=1, row_items=row_items, row_samples=samples, total_items=count,
                            group=group, first_arg="first_chunk", first_row=first,
