@@ -5,9 +5,10 @@ homogeneous medium (MCX's cube is made large enough to be infinite for it). Its
 arclengths are the centres of equal time gates. fpi-cl's forward solver gives n(x_R, S)
 at M = 66, 130, 258 (or the segments asked for) and their Richardson extrapolation in
 1/M (the placement of scatterings at the joints is a first-order error in Δs,
-docs/physical.md); MCX-CL gives n over the voxel that holds x_R, read half a booking
-delay later (its gate at S holds the photons of S − δ, δ ≈ 0.45 voxel, measured per
-gate from the gate's spread), with the spread of independent runs as its error.
+docs/physical.md); MCX-CL gives n over the voxel that holds x_R, read one booking delay
+later (its gate at S holds the photons of S − δ, δ = 0.455 voxel as measured in
+docs/physical.md; the run's own estimate from its gates' spread is reported beside it),
+with the spread of independent runs as its error.
 """
 from __future__ import annotations
 
@@ -144,14 +145,13 @@ def run_crosscheck(config: SolveConfig, device=None, segments=DEFAULT_SEGMENTS,
     receiver_voxel = np.round(receiver / voxel) * voxel
     medium = McxMedium(m.sigma_a, m.sigma_b, m.g, m.epsilon, m.refractive_index or 1.0)
     region = Region(tuple(receiver_voxel), 0.0, voxel)
-    # Gates one past each end, so that the delayed reading can be interpolated.
     # the gates asked for and one after, for the delayed reading
     mcx = run_mcx_isolated(medium, [region], centres[0], centres[-1] + width, gate_width=width,
                   photons=photons, repeats=repeats, seed=config.seed if seed is None else seed,
                   voxel=voxel)
     measured_delay = np.asarray(mcx.extra["delay"], dtype=np.float64)
-    delay = np.full(mcx.path_lengths.shape, BOOKING_DELAY_PER_VOXEL * voxel)
-    at = centres + BOOKING_DELAY_PER_VOXEL * voxel
+    delay = BOOKING_DELAY_PER_VOXEL * voxel
+    at = centres + delay
     mcx_value = interpolate_log(mcx.path_lengths, mcx.value[0], at)
     mcx_err = mcx_value * np.interp(at, mcx.path_lengths,
                                     mcx.stderr[0] / np.maximum(mcx.value[0], 1e-300))
@@ -175,7 +175,7 @@ def run_crosscheck(config: SolveConfig, device=None, segments=DEFAULT_SEGMENTS,
     for i, s in enumerate(centres):
         values = {mm: fpi[mm][float(s)] for mm in fpi}
         rows.append(Row(float(s), time_of_flight_ns(config, float(s)) or 0.0, float(mcx_value[i]),
-                        float(mcx_err[i]), float(np.interp(s, mcx.path_lengths, delay)),
+                        float(mcx_err[i]), delay,
                         values, richardson(values), {mm: ess[mm][float(s)] for mm in ess}))
     warnings = []
     ratio = mcx.totals / mcx.expected_totals
