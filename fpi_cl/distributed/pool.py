@@ -79,6 +79,20 @@ class DevicePool:
         self._executor.shutdown(wait=True, cancel_futures=True)
 
 
+# A LocalCluster shares this machine's cores with the tasks, so its housekeeping is slowed
+# down: by default an idle 2-worker cluster takes ~0.16 of a core (the workers' 10 ms
+# statistical profiler, a 20 ms event-loop tick in every process, work stealing every
+# 100 ms, 0.5 s system and 0.1 s memory monitors), with these ~0.02. None of it changes
+# what runs where; on a real cluster the workers' own Dask config applies (docs/cluster.md).
+LOCAL_CLUSTER_CONFIG = {
+    "distributed.worker.profile.enabled": False,
+    "distributed.admin.tick.interval": "1s",
+    "distributed.scheduler.work-stealing": False,
+    "distributed.admin.system-monitor.interval": "2s",
+    "distributed.worker.memory.monitor-interval": "1s",
+}
+
+
 class DaskPool:
     """The workers of a Dask cluster: an existing scheduler (`tcp://host:8786`, or a
     scheduler file `*.json`) or `local:N`, a LocalCluster of N single-threaded worker
@@ -101,10 +115,14 @@ class DaskPool:
             if text.startswith("local:"):
                 n = _worker_count(text)
                 import logging
-                self._cluster = distributed.LocalCluster(
-                    n_workers=n, threads_per_worker=1, processes=True, dashboard_address=":0",
-                    silence_logs=logging.ERROR)
-                self.client = distributed.Client(self._cluster)
+                import dask
+                # Config is read as the scheduler, client and workers start (the nannies
+                # hand it to the worker processes), so it holds for the pool's lifetime.
+                with dask.config.set(LOCAL_CLUSTER_CONFIG):
+                    self._cluster = distributed.LocalCluster(
+                        n_workers=n, threads_per_worker=1, processes=True, dashboard_address=":0",
+                        silence_logs=logging.ERROR)
+                    self.client = distributed.Client(self._cluster)
             elif text.endswith(".json"):
                 if not os.path.isfile(text):     # Client would wait for it to appear
                     raise UserError(f"--scheduler: no scheduler file {text}")

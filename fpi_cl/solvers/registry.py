@@ -44,14 +44,17 @@ def as_config(config) -> SolveConfig:
 
 
 def solve(config, device=None, paths: Optional[int] = None, seed: Optional[int] = None,
-          progress=None) -> SolveResults:
+          progress=None, scheduler: Optional[str] = None) -> SolveResults:
     """Evaluate G_M for every boundary condition of `config` (a SolveConfig, a dict or a
-    YAML path). `device`: a Device, or a --device spec. Returns a SolveResults: the list
-    of Result, one per condition (arclength major, angle minor), that also gives arrays
-    on the sweep grid (docs/api.md). `progress`: True (a tqdm.auto bar), False or None,
-    a callable(done, total) in paths, or a one-argument hook called with each increment
-    (the CLI's bar). Raises Interrupted on Ctrl-C with the finished conditions' results
-    (a SolveResults too)."""
+    YAML path). `device`: a Device, or a --device spec ("all" or a list such as "0,2"
+    splits the run over those devices). `scheduler`: a Dask scheduler address or
+    "local:N", as --scheduler (docs/cluster.md). A split run gives the same numbers as one
+    device of its kind. Returns a SolveResults: the list of Result, one per condition
+    (arclength major, angle minor), that also gives arrays on the sweep grid
+    (docs/api.md). `progress`: True (a tqdm.auto bar), False or None, a callable(done,
+    total) in paths, or a one-argument hook called with each increment (the CLI's bar).
+    Raises Interrupted on Ctrl-C with the finished conditions' results (a SolveResults
+    too)."""
     from fpi_cl.device.opencl import Device, open_device
     from fpi_cl.io.provenance import RunClock, provenance
     clock = RunClock()
@@ -59,6 +62,14 @@ def solve(config, device=None, paths: Optional[int] = None, seed: Optional[int] 
     updates = {k: v for k, v in (("paths", paths), ("seed", seed)) if v is not None}
     if updates:
         cfg = parse_solve_config({**cfg.model_dump(exclude_none=True), **updates})
+    if scheduler is not None and isinstance(device, Device):
+        raise UserError("scheduler: each worker opens its own device; give device as a spec "
+                        "(e.g. '0' or 'cpu'), not a Device of this process")
+    if not isinstance(device, Device):
+        from fpi_cl.distributed import open_pool
+        pool = open_pool(device, scheduler)
+        if pool is not None:
+            return _split_solve(cfg, pool, progress, clock)
     dev = device if isinstance(device, Device) else open_device(device)
     bcs = boundary_conditions(cfg)
     check_weight_range(cfg, bcs)
@@ -76,3 +87,22 @@ def solve(config, device=None, paths: Optional[int] = None, seed: Optional[int] 
         hook.close()
     results.provenance = provenance(cfg, dev, clock)
     return results
+
+
+def _split_solve(cfg: SolveConfig, pool, progress, clock) -> SolveResults:
+    """solve() over several devices or a Dask cluster (fpi_cl.distributed.run.solve), with
+    the split in the provenance record as the CLI writes it."""
+    from fpi_cl.distributed import solve as pool_solve
+    from fpi_cl.io.provenance import provenance
+    try:
+        try:
+            results = pool_solve(cfg, pool, progress=progress)
+        except Interrupted as err:
+            if isinstance(err.finished, SolveResults):
+                err.finished.provenance = provenance(cfg, pool, clock, interrupted=True,
+                                                     **pool.provenance_extra)
+            raise
+        results.provenance = provenance(cfg, pool, clock, **pool.provenance_extra)
+        return results
+    finally:
+        pool.close()

@@ -7,6 +7,11 @@ on a machine shared with other programs, the speed-up follows it), and whether t
 values (every key but the timings) are identical.
 
     python -m fpi_cl.studies.cluster_bench [--paths N] [--workers 1,2] [--config FILE]
+    python -m fpi_cl.studies.cluster_bench --idle SECONDS
+
+--idle measures what an idle 2-worker LocalCluster itself costs (CPU seconds of all its
+processes per wall second, psutil), with Dask's defaults and with the settings
+`--scheduler local:N` uses (pool.LOCAL_CLUSTER_CONFIG).
 
 PoCL 3 reads POCL_MAX_PTHREAD_COUNT (its pthread driver's thread count); PoCL >= 4 reads
 POCL_CPU_MAX_CU_NUM: both are set to 1 for the workers. The load average before and after
@@ -81,13 +86,44 @@ def _compute_units() -> int:
     return int(worker_device(None).device.max_compute_units)
 
 
+def idle_cost(settings: dict, seconds: float, workers: int = 2) -> float:
+    """Cores an idle LocalCluster of `workers` takes under the Dask `settings`."""
+    import logging
+    import dask
+    import distributed
+    import psutil
+    with dask.config.set(settings):
+        cluster = distributed.LocalCluster(n_workers=workers, threads_per_worker=1,
+                                           processes=True, dashboard_address=":0",
+                                           silence_logs=logging.ERROR)
+        client = distributed.Client(cluster)
+    try:
+        time.sleep(3.0)             # past the start-up
+        procs = [psutil.Process()] + psutil.Process().children(recursive=True)
+        t0 = {p.pid: sum(p.cpu_times()[:2]) for p in procs}
+        time.sleep(seconds)
+        t1 = {p.pid: sum(p.cpu_times()[:2]) for p in procs}
+    finally:
+        client.close()
+        cluster.close()
+    return sum(t1[p] - t0[p] for p in t0) / seconds
+
+
 def main(argv=None) -> None:
     p = argparse.ArgumentParser(description=__doc__.split("\n\n")[0])
     p.add_argument("--config", default="configs/solve/validation_m66.yaml")
     p.add_argument("--paths", type=int, default=1 << 16, help="paths per condition")
     p.add_argument("--workers", default="1,2", help="worker counts, e.g. 1,2")
     p.add_argument("--out", help="also write the result as JSON to this file")
+    p.add_argument("--idle", type=float, metavar="SECONDS",
+                   help="measure an idle cluster's own CPU cost instead")
     args = p.parse_args(argv)
+    if args.idle:
+        from fpi_cl.distributed.pool import LOCAL_CLUSTER_CONFIG
+        print(json.dumps({"idle_cores_dask_defaults": idle_cost({}, args.idle),
+                          "idle_cores_local_cluster_config": idle_cost(LOCAL_CLUSTER_CONFIG, args.idle)},
+                         indent=2))
+        return
     load = os.getloadavg()
     out = run(args.config, args.paths, [int(w) for w in args.workers.split(",")])
     out["load_average_before"], out["load_average_after"] = load, os.getloadavg()

@@ -44,6 +44,19 @@ def test_solve_on_two_workers_has_one_devices_bits(device, cluster):
     assert cluster.label.endswith(device.label)
 
 
+def test_api_solve_on_a_running_scheduler(device, cluster):
+    """fpi_cl.solve(scheduler=ADDRESS) reaches an existing cluster (here the fixture's, by
+    its tcp address) and gives one device's numbers, the split in its provenance."""
+    import fpi_cl
+    cfg = make_config(**SWEEP)
+    address = cluster.client.scheduler.address
+    results = fpi_cl.solve(cfg, scheduler=address)
+    assert numbers(results) == numbers(solve(cfg, device=device))
+    split = results.provenance["split"]
+    assert split["scheduler"] == address and split["workers"] == 2
+    assert split["devices"] == [device.label]
+
+
 def test_render_on_two_workers_has_one_devices_bits(device, cluster):
     scene = prepare_scene("configs/render/demo.yaml", 64, 2, ["receiver.pixels=[8,6]", "segments=6"])
     one = Renderer(scene.config, device, media=scene.media).run()

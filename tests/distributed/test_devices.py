@@ -72,6 +72,21 @@ def test_solve_on_two_devices_has_one_devices_bits(device, pool):
     assert pool.device_labels == [device.label]
 
 
+def test_api_solve_takes_a_device_list(device):
+    """fpi_cl.solve(device="0,0") is the split run of `--device 0,0`: one device's numbers,
+    the split in its provenance, the grid arrays as for one device."""
+    import fpi_cl
+    cfg = make_config(**SWEEP)
+    one = fpi_cl.solve(cfg, device=device)
+    two = fpi_cl.solve(cfg, device="0,0")
+    assert numbers(two) == numbers(one)
+    assert two.provenance["split"] == {"devices": 2}
+    assert two.provenance["seed"] == one.provenance["seed"]
+    np.testing.assert_array_equal(two.log10, one.log10)
+    with pytest.raises(UserError, match="scheduler: each worker opens its own device"):
+        fpi_cl.solve(cfg, device=device, scheduler="local:1")
+
+
 def test_tiles_cover_the_image_in_powers_of_two():
     for n, workers in [(70, 2), (1, 2), (4096, 3), (9, 1)]:
         parts = tiles(n, workers)
