@@ -188,6 +188,16 @@ class Chain(Strict):
                             mode="before")(lambda cls, v: _integer(v))
 
 
+class Forward(Strict):
+    """Settings of `solver: forward` (docs/method.md §5.8). `guide: diffusion` draws the
+    scatterings before the closing pair from a mixture of HG(g^k) (share `defensive`) and
+    a vMF pulled toward the receiver by the diffusion approximation: for media where the
+    walk forgets its direction long before it arrives (μs'·S of tens); `none` draws them
+    from HG(g^k) itself, the physical walk."""
+    guide: Literal["none", "diffusion"] = "none"
+    defensive: float = Field(0.1, gt=0.0, le=1.0, allow_inf_nan=False, strict=True)
+
+
 class Smc(Strict):
     """Settings of `solver: smc` (docs/method.md §5.7): `runs` independent runs of `particles`
     paths each (default 1024), tempered from μ to W μ with temperatures chosen so the
@@ -261,6 +271,7 @@ class SolveConfig(Strict):
     sweep: Optional[Sweep] = None
     chain: Optional[Chain] = None     # solver: perturbation only; defaults when absent
     smc: Optional[Smc] = None         # solver: smc only; defaults when absent
+    forward: Optional[Forward] = None  # solver: forward only; defaults when absent
     # Tuning that never changes the numbers (results are independent of both).
     batch_paths: Optional[int] = Field(None, ge=1, le=MAX_PATHS)
     work_group_size: Optional[int] = Field(None, ge=1, le=MAX_WORK_GROUP)
@@ -306,6 +317,8 @@ class SolveConfig(Strict):
         if self.weight == "physical" and self.solver != "forward" and self.medium.epsilon == 0.0:
             raise ValueError(f"medium.epsilon: 0 needs solver: forward ({self.solver} draws "
                              "every joint's turn from a density, and ε = 0 is a delta)")
+        if self.forward is not None and self.solver != "forward":
+            raise ValueError(f"forward: is for solver: forward (this config's is {self.solver})")
         if self.placement == "trapezoid" and (self.solver != "forward" or self.medium.epsilon != 0.0):
             raise ValueError("placement: trapezoid is for weight: physical with solver: forward "
                              "and medium.epsilon: 0")

@@ -28,6 +28,16 @@ an unbiased estimate of G_M (a fixed receiver direction) or of its angle integra
   receiver: their end points lie on a point or a surface, and they count 0.
 - ε > 0 (`closure: joints`): every joint turns (vMF(1/ε²) when k = 0), so the closing pair
   is the last two tangents, weighed with the full K (narrow + broad).
+
+`forward: {guide: diffusion}` (guide_turn): the scatterings before the closing pair draw
+their direction from q = a HG(g^k) + (1 − a) vMF(κ_g d + κ_t D̂) instead of HG(g^k), and
+the path weighs Π p_HG/q over them. D is the span still to go from the joint and s the
+segments after it; κ_t = pull |D|/s is the tilt exp(T'·D ℓ/(2 𝒟 s)) of the diffusion
+approximation's end-point density exp(−|D|²/(4 𝒟 s)) a mean free run ℓ ahead (𝒟 = 1/(3
+μs' Δs) per segment, so pull = 3 μs'Δs ℓ / 2), and κ_g ≈ ḡ(3 − ḡ²)/(1 − ḡ²) is the vMF of
+HG(ḡ)'s mean cosine (Banerjee, Dhillon, Ghosh and Sra 2005). One more uniform per joint
+picks the mixture's component. Any q gives an unbiased estimate; this one makes walks in a
+diffusive medium arrive at the receiver instead of wandering off.
 """
 from __future__ import annotations
 
@@ -39,7 +49,7 @@ import numpy as np
 from fpi_cl.model.frame import axis_of, dot, frame_basis
 from fpi_cl.model.physical import log_hg, log_joint_physical
 from fpi_cl.reference.philox import DrawStream
-from fpi_cl.reference.render_sampler import circle_dir, norm, vmf_sample
+from fpi_cl.reference.render_sampler import circle_dir, norm, vmf_norm, vmf_pdf, vmf_sample
 
 LOG_2PI = math.log(2.0 * math.pi)
 
@@ -55,6 +65,9 @@ class ForwardCase:
     g: float
     eps: float
     trapezoid: bool = False        # placement: trapezoid (half-strength end joints)
+    guide_pull: float | None = None     # forward.guide: diffusion (solvers.forward.guide_pull); None: none
+    guide_defensive: float = 0.1
+
 
 
 def hg_sample_cos(g, u):
@@ -101,6 +114,27 @@ def turn(d, k, case: ForwardCase, u_c, u_phi):
     return np.where((k > 0)[:, None], hg, narrow)
 
 
+def guide_turn(d, gk, to_target, left, case: ForwardCase, u_c, u_phi, u_m):
+    """The guided direction of a scattering and log p_HG/q (the kernel's guide_turn)."""
+    dist = norm(to_target)
+    pull = case.guide_pull * dist / np.maximum(left, 1.0)
+    kg = gk * (3.0 - gk * gk) / (1.0 - gk * gk)
+    v = kg[:, None] * d + (pull / np.maximum(dist, 1e-300))[:, None] * to_target
+    kv = norm(v)
+    mean = np.where((kv > 1e-12)[:, None], v / np.maximum(kv, 1e-300)[:, None], d)
+    take_hg = u_m < case.guide_defensive
+    c = hg_sample_cos(gk, u_c)
+    s = np.sqrt(np.maximum(0.0, 1.0 - c * c))
+    e1, e2 = frame_basis(d)
+    hg = c[:, None] * d + s[:, None] * circle_dir(u_phi, e1, e2)
+    hg = hg / norm(hg)[:, None]
+    x = np.where(take_hg[:, None], hg, vmf_sample(mean, kv, u_c, u_phi))
+    e = x - d
+    log_p = log_hg(dot(e, e), gk)
+    q = case.guide_defensive * np.exp(log_p) + (1.0 - case.guide_defensive) * vmf_pdf(x, mean, kv, vmf_norm(kv))
+    return x, log_p - np.log(q)
+
+
 def log_closing_factor(x, y, k, case: ForwardCase):
     """log of a closing joint's factor from x to y: p_HG(g^k) (ε = 0) or the full K (ε > 0)."""
     e = y - x
@@ -120,17 +154,29 @@ class WalkState:
         self.k_a = np.zeros(n, dtype=np.int64)
         self.k_b = np.zeros(n, dtype=np.int64)
         self.k_p = np.zeros(n, dtype=np.int64)
+        self.log_guide = np.zeros(n)
 
 
-def walk_joint(w: WalkState, mean: float, counts, dirs, a_index, b_index, case, eps_real):
+def walk_joint(w: WalkState, mean: float, counts, dirs, a_index, b_index, case, eps_real,
+               to_target=None, left=0.0):
     """One joint of pass 2: replay its count, draw its direction if it is a change before
-    the closing pair, note the closing joints' counts."""
+    the closing pair, note the closing joints' counts. to_target (target − x at the joint)
+    and left (segments after it) steer the guided scatterings."""
     k = poisson_sample(mean, counts.next(), eps_real)
     u_c, u_phi = dirs.next(), dirs.next()
     change = np.ones(k.shape, bool) if case.eps > 0.0 else k > 0
     seen_new = w.seen + change
     forward = change & (seen_new < a_index)
-    w.d = np.where(forward[:, None], turn(w.d, k, case, u_c, u_phi), w.d)
+    if case.guide_pull is not None:
+        u_m = dirs.next()
+        gk = np.power(case.g, np.maximum(k, 1).astype(np.float64))
+        guided, log_ratio = guide_turn(w.d, gk, to_target, left, case, u_c, u_phi, u_m)
+        steer = forward & (k > 0)
+        w.log_guide = w.log_guide + np.where(steer, log_ratio, 0.0)
+        w.d = np.where(steer[:, None], guided,
+                       np.where(forward[:, None], turn(w.d, k, case, u_c, u_phi), w.d))
+    else:
+        w.d = np.where(forward[:, None], turn(w.d, k, case, u_c, u_phi), w.d)
     at_a = change & (seen_new == a_index)
     w.before_a = np.where(at_a[:, None], w.d, w.before_a)
     w.k_a = np.where(at_a, k, w.k_a)
@@ -171,8 +217,10 @@ def forward_log_contribution(case: ForwardCase, paths, seed: int, stream: int = 
     n_a = np.zeros(n)
     n_b = np.zeros(n)
     n_p = np.zeros(n)
+    target = np.asarray(case.target, float)
     for mean in lead:
-        walk_joint(w, mean, counts, dirs, a_index, b_index, case, eps_real)
+        walk_joint(w, mean, counts, dirs, a_index, b_index, case, eps_real,
+                   np.broadcast_to(target, (n, 3)), float(m))
     for i in range(m):
         seen = w.seen
         phase = np.where(seen < a_index, 0, np.where(seen == a_index, 1, np.where(seen == b_index, 2, 3)))
@@ -180,10 +228,11 @@ def forward_log_contribution(case: ForwardCase, paths, seed: int, stream: int = 
         n_a += phase == 1
         n_b += phase == 2
         n_p += phase == 3
-        if i < m - 1:
-            walk_joint(w, case.mean, counts, dirs, a_index, b_index, case, eps_real)
+        if i < m - 1:       # before the closing pair `known` is the joint's position
+            walk_joint(w, case.mean, counts, dirs, a_index, b_index, case, eps_real,
+                       target - known, float(m - 1 - i))
     for mean in tail:
-        walk_joint(w, mean, counts, dirs, a_index, b_index, case, eps_real)
+        walk_joint(w, mean, counts, dirs, a_index, b_index, case, eps_real, target - known, 0.0)
     before_a, k_a, k_b, k_p = w.before_a, w.k_a, w.k_b, w.k_p
     u_psi = dirs.next()
     r = np.asarray(case.target, float) - known
@@ -204,4 +253,5 @@ def forward_log_contribution(case: ForwardCase, paths, seed: int, stream: int = 
           + log_closing_factor(before_a, a, k_a, case) + log_closing_factor(a, b, k_b, case))
     if not integrate:
         lw = lw + log_closing_factor(b, np.broadcast_to(case.omega_r, b.shape), k_p, case)
+    lw = lw + w.log_guide
     return np.where(feasible, lw, -np.inf)

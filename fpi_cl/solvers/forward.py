@@ -8,11 +8,12 @@ is bit-identical for any batch or work-group size.
 """
 from __future__ import annotations
 
+import math
 from typing import Callable, Optional
 
 import numpy as np
 
-from fpi_cl.config.solve import LENGTH_UNITS, SolveConfig
+from fpi_cl.config.solve import LENGTH_UNITS, Forward, SolveConfig
 from fpi_cl.model import records as logsum
 from fpi_cl.model.geometry import BoundaryCondition
 from fpi_cl.model.physical import poisson_mean
@@ -26,6 +27,17 @@ def time_of_flight_ns(config: SolveConfig, arclength: float) -> Optional[float]:
     """t = n S / c in ns, where the medium gives a refractive index (else None)."""
     n = config.medium.refractive_index
     return None if n is None else n * arclength / LENGTH_UNITS[config.length_unit]
+
+
+def guide_settings(config: SolveConfig) -> Forward:
+    return config.forward if config.forward is not None else Forward()
+
+
+def guide_pull(mean: float, g: float) -> float:
+    """The diffusion guide's tilt κ_t per unit |D|/s (docs/method.md §5.8): 3 μs'Δs ℓ / 2,
+    μs'Δs = σ_b Δs (1 − g), ℓ = 1/(1 − e^{−σ_b Δs}) segments from one scattering joint to
+    the next. (fpi_cl/reference/forward.py mirrors it.)"""
+    return 1.5 * mean * (1.0 - g) / -math.expm1(-mean) if mean > 0.0 else 0.0
 
 
 def reachable(config: SolveConfig, bc: BoundaryCondition) -> bool:
@@ -51,15 +63,20 @@ class ForwardSolver(GenerationSolver):
                 "FPI_LANES": self.lanes, "FPI_SEGMENTS": c.segments, "FPI_WEIGHT": 1,
                 "FPI_PHYS_CLOSURE": int(c.medium.epsilon > 0.0),
                 "FPI_PHYS_INTEGRATE": int(c.receiver.integrate),
-                "FPI_PHYS_TRAPEZOID": int(c.placement == "trapezoid"), **ws.defines}
+                "FPI_PHYS_TRAPEZOID": int(c.placement == "trapezoid"),
+                "FPI_PHYS_GUIDE": int(guide_settings(c).guide == "diffusion"), **ws.defines}
 
     def condition_args(self, bc: BoundaryCondition, seed: int) -> dict:
         m = self.config.medium
         target = (np.asarray(bc.receiver_position) - np.asarray(bc.source_position)) / bc.ds
         omega_r = (0.0, 0.0, 1.0) if self.config.receiver.integrate else bc.receiver_direction
         kappa = 1.0 / m.epsilon ** 2 if m.epsilon > 0.0 else 0.0
+        mean = poisson_mean(m.sigma_b, bc.ds)
+        fw = guide_settings(self.config)
+        pull = guide_pull(mean, m.g) if fw.guide == "diffusion" else 0.0
         return {"target4": target, "omega_s4": bc.source_direction, "omega_r4": omega_r,
-                "phys_mean": poisson_mean(m.sigma_b, bc.ds), "phys_g": m.g, "phys_kappa": kappa,
+                "phys_mean": mean, "phys_g": m.g, "phys_kappa": kappa,
+                "guide_pull": pull, "guide_defensive": fw.defensive,
                 "stream": 0, **seed_args(seed)}
 
     def run(self, bc: BoundaryCondition, paths: int, seed: int,

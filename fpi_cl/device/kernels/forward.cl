@@ -16,10 +16,18 @@
 //                          σ_b Δs/2) at the source and, with ω_R fixed, at the receiver:
 //                          the trapezoidal rule for the Poisson process of scatterings,
 //                          second order in Δs where the joints alone are first order.
+//   FPI_PHYS_GUIDE      1 (`forward: {guide: diffusion}`): the scatterings before the
+//                          closing pair draw their direction from a mixture of HG(g^k)
+//                          (share `defensive`) and a vMF tilted toward the receiver by the
+//                          diffusion approximation's pull, and weigh p_HG / q (below).
 // Draws (in joint order): stream `stream`, one uniform per joint (its count k, read twice: once to count
-// the changes, once on the walk); stream + 1, two per joint (cos θ, azimuth), then ψ.
+// the changes, once on the walk); stream + 1, two per joint (cos θ, azimuth; three with
+// FPI_PHYS_GUIDE: then the mixture's choice), then ψ.
 #ifndef FPI_PHYS_TRAPEZOID
 #define FPI_PHYS_TRAPEZOID 0
+#endif
+#ifndef FPI_PHYS_GUIDE
+#define FPI_PHYS_GUIDE 0
 #endif
 
 #include "real.clh"
@@ -36,7 +44,37 @@ typedef struct {
     real mean;       // σ_b Δs
     real g;
     real kappa;      // 1/ε² (unused for FPI_PHYS_CLOSURE 0)
+    real guide_pull; // FPI_PHYS_GUIDE: the tilt's κ per unit |D|/s (host: guide_pull)
+    real guide_defensive;   // the HG(g^k) share of the mixture
 } PhysicalParams;
+
+#if FPI_PHYS_GUIDE
+// A scattering's direction toward the receiver (docs/method.md §5.8, the diffusion guide).
+// In the diffusion approximation the walk still to go from x, with s segments left, ends
+// at the receiver with a density ∝ exp(−|D|²/(4 𝒟 s)), D = target − x; weighing the next
+// direction T' by it at the mean free run ℓ ahead is the tilt exp(κ_t T'·D̂), κ_t =
+// guide_pull |D|/s. HG(g^k) is stood in for by the vMF of its mean cosine (Banerjee et
+// al.'s κ ≈ ḡ(3 − ḡ²)/(1 − ḡ²)), so the tilted law is vMF(κ_g d + κ_t D̂), a density the
+// kernel evaluates exactly; the HG share keeps p_HG/q ≤ 1/defensive.
+inline vec3 guide_turn(vec3 d, realv gk, vec3 to_target, realv left, const PhysicalParams *pp,
+                       realv u_c, realv u_phi, realv u_m, realv *log_ratio)
+{
+    realv dist = v3_length(to_target);
+    realv pull = pp->guide_pull * dist / fmax(left, R(1.0));
+    realv kg = gk * (R(3.0) - gk * gk) / (R(1.0) - gk * gk);
+    vec3 v = v3_madd(v3_scale(kg, d), pull / fmax(dist, (realv)(REAL_TINY)), to_target);
+    realv kv = v3_length(v);
+    vec3 mean = v3_select(kv > R(1e-12), v3_scale(R(1.0) / fmax(kv, (realv)(REAL_TINY)), v), d);
+    maskv take_hg = u_m < pp->guide_defensive;
+    vec3 x = v3_select(take_hg, hg_sample(d, gk, u_c, u_phi), vmf_sample(mean, kv, u_c, u_phi));
+    vec3 e = v3_sub(x, d);
+    realv log_hg = hg_log_pdf(v3_dot(e, e), gk);
+    realv q = pp->guide_defensive * exp(log_hg)
+            + (R(1.0) - pp->guide_defensive) * vmf_pdf(x, mean, kv, vmf_norm(kv));
+    *log_ratio = log_hg - log(q);
+    return x;
+}
+#endif
 
 inline vec3 forward_turn(vec3 d, realv k, const PhysicalParams *pp, realv u_c, realv u_phi)
 {
@@ -67,6 +105,7 @@ typedef struct {
     vec3 before_a;     // the direction into the closing pair's first joint
     realv seen;        // direction changes so far
     realv k_a, k_b, k_p;
+    realv log_guide;   // Σ log p_HG/q of the guided scatterings (FPI_PHYS_GUIDE)
 } WalkState;
 
 // Whether a joint with k scatterings changes the direction (ε > 0: every joint turns).
@@ -80,16 +119,28 @@ inline maskv is_change(realv k)
 }
 
 // One joint of pass 2 (Poisson mean `mean`): replay its count, draw its direction if it is
-// a change before the closing pair, note the closing joints' counts.
+// a change before the closing pair, note the closing joints' counts. `to_target` is
+// target − x at the joint and `left` the segments after it (for FPI_PHYS_GUIDE).
 inline void walk_joint(WalkState *w, real mean, DrawStream *counts, DrawStream *dirs,
-                       realv a_index, realv b_index, const PhysicalParams *pp)
+                       realv a_index, realv b_index, const PhysicalParams *pp,
+                       vec3 to_target, realv left)
 {
     realv k = poisson_sample(mean, draws_next(counts));
     realv u_c = draws_next(dirs), u_phi = draws_next(dirs);
     maskv change = is_change(k);
     realv seen_new = w->seen + (change ? (realv)(R(1.0)) : (realv)(R(0.0)));
     maskv forward = change && seen_new < a_index;
+#if FPI_PHYS_GUIDE
+    realv u_m = draws_next(dirs), log_ratio;
+    vec3 guided = guide_turn(w->d, pow((realv)(pp->g), fmax(k, R(1.0))), to_target, left, pp,
+                             u_c, u_phi, u_m, &log_ratio);
+    maskv steer = forward && k > R(0.0);
+    w->log_guide += steer ? log_ratio : (realv)(R(0.0));
+    w->d = v3_select(steer, guided,
+                     v3_select(forward, forward_turn(w->d, k, pp, u_c, u_phi), w->d));
+#else
     w->d = v3_select(forward, forward_turn(w->d, k, pp, u_c, u_phi), w->d);
+#endif
     maskv at_a = change && seen_new == a_index;
     w->before_a = v3_select(at_a, w->d, w->before_a);
     w->k_a = at_a ? k : w->k_a;
@@ -135,11 +186,12 @@ inline realv forward_log_contribution(ulong first, uint key_lo, uint key_hi, uin
     WalkState w;
     w.d = omega_s;
     w.before_a = omega_s;
-    w.seen = w.k_a = w.k_b = w.k_p = (realv)(R(0.0));
+    w.seen = w.k_a = w.k_b = w.k_p = w.log_guide = (realv)(R(0.0));
     vec3 known = v3_zero();
     realv n_a = (realv)(R(0.0)), n_b = n_a, n_p = n_a;
 #if FPI_PHYS_TRAPEZOID
-    walk_joint(&w, end_mean, &counts, &dirs, a_index, b_index, pp);
+    walk_joint(&w, end_mean, &counts, &dirs, a_index, b_index, pp, target,
+               (realv)(R(FPI_SEGMENTS)));
 #endif
     for (int i = 0; i < FPI_SEGMENTS; ++i) {
         maskv known_run = w.seen < a_index;
@@ -147,11 +199,14 @@ inline realv forward_log_contribution(ulong first, uint key_lo, uint key_hi, uin
         n_a += w.seen == a_index ? (realv)(R(1.0)) : (realv)(R(0.0));
         n_b += w.seen == b_index ? (realv)(R(1.0)) : (realv)(R(0.0));
         n_p += w.seen > b_index ? (realv)(R(1.0)) : (realv)(R(0.0));
+        // before the closing pair `known` is the joint's position
         if (i < FPI_SEGMENTS - 1)
-            walk_joint(&w, pp->mean, &counts, &dirs, a_index, b_index, pp);
+            walk_joint(&w, pp->mean, &counts, &dirs, a_index, b_index, pp, v3_sub(target, known),
+                       (realv)((real)(FPI_SEGMENTS - 1 - i)));
     }
 #if FPI_PHYS_TRAPEZOID && !FPI_PHYS_INTEGRATE
-    walk_joint(&w, end_mean, &counts, &dirs, a_index, b_index, pp);
+    walk_joint(&w, end_mean, &counts, &dirs, a_index, b_index, pp, v3_sub(target, known),
+               (realv)(R(0.0)));
 #endif
     vec3 before_a = w.before_a;
     realv k_a = w.k_a, k_b = w.k_b, k_p = w.k_p;
@@ -176,6 +231,9 @@ inline realv forward_log_contribution(ulong first, uint key_lo, uint key_hi, uin
 #if !FPI_PHYS_INTEGRATE
     lw += log_closing_factor(b, omega_r, k_p, pp, wp);
 #endif
+#if FPI_PHYS_GUIDE
+    lw += w.log_guide;
+#endif
     return feasible ? lw : (realv)(-INFINITY);
 }
 
@@ -186,11 +244,12 @@ __kernel void forward(const ulong first_chunk, const ulong n_paths,
                       const uint key_lo, const uint key_hi, const uint stream,
                       const real4 target4, const real4 omega_s4, const real4 omega_r4,
                       const real phys_mean, const real phys_g, const real phys_kappa,
+                      const real guide_pull, const real guide_defensive,
                       WEIGHT_PARAM_ARGS,
                       __global double *group_records, __local double *scratch)
 {
     WeightParams wp = WEIGHT_PARAMS_INIT;
-    PhysicalParams pp = {phys_mean, phys_g, phys_kappa};
+    PhysicalParams pp = {phys_mean, phys_g, phys_kappa, guide_pull, guide_defensive};
     vec3 target = v3_arg(target4), omega_s = v3_arg(omega_s4), omega_r = v3_arg(omega_r4);
     Record rec = record_empty();
     ulong chunk_start = (first_chunk + get_global_id(0)) * FPI_CHUNK;
