@@ -28,6 +28,12 @@ MAX_WORK_GROUP = 1 << 12
 # nodes grows (docs/method.md §2.7): measured with W ≡ 1, M = 258 is still within ~3 SE of
 # the exact answer at 1e6 paths, M = 400 is 2.4x low at ESS 22, M = 600 five decades low.
 MAX_SEGMENTS = 258
+# The forward solver (weight: physical) draws the photon walk itself, not from the
+# generator, so only its cost bounds M; a diffusive tail needs M in the thousands
+# (docs/physical.md §6).
+MAX_FORWARD_SEGMENTS = 4096
+SEGMENTS_LIMIT_REASON = ("beyond it the path generator's weights degenerate (with W = 1 at "
+                         "M = 600 its answer is 5 decades low; docs/method.md §2.7)")
 
 
 class Strict(BaseModel):
@@ -254,7 +260,7 @@ class SolveConfig(Strict):
     weight: Literal["fpi-rt", "fpi-sw", "unit", "physical"] = "fpi-rt"
     estimator: Literal["measure", "uniform"] = "measure"
     midpoint: Literal["bridge", "uniform", "dissertation"] = "bridge"
-    segments: int = Field(66, ge=4, le=MAX_SEGMENTS)
+    segments: int = Field(66, ge=4, le=MAX_FORWARD_SEGMENTS)   # ≤ MAX_SEGMENTS but forward
     paths: int = Field(1_000_000, ge=1, le=MAX_PATHS)
     seed: int = Field(1, ge=0, lt=2 ** 64)
     precision: Literal["float", "double"] = "float"
@@ -317,6 +323,10 @@ class SolveConfig(Strict):
         if self.weight == "physical" and self.solver != "forward" and self.medium.epsilon == 0.0:
             raise ValueError(f"medium.epsilon: 0 needs solver: forward ({self.solver} draws "
                              "every joint's turn from a density, and ε = 0 is a delta)")
+        if self.segments > MAX_SEGMENTS and self.solver != "forward":
+            raise ValueError(f"segments: must be <= {MAX_SEGMENTS} (got {self.segments}) for "
+                             f"solver: {self.solver}: {SEGMENTS_LIMIT_REASON}; solver: forward "
+                             f"takes up to {MAX_FORWARD_SEGMENTS}")
         if self.forward is not None and self.solver != "forward":
             raise ValueError(f"forward: is for solver: forward (this config's is {self.solver})")
         if self.placement == "trapezoid" and (self.solver != "forward" or self.medium.epsilon != 0.0):
@@ -363,9 +373,11 @@ def _format_error(err: ValidationError) -> str:
         msg = f"must be {op} {limit} (got {got!r})"
         if loc == "segments" and op == ">=":
             msg += ": M < 4 leaves no path space"
+        elif loc == "segments" and str(limit) == str(MAX_FORWARD_SEGMENTS):   # a solve
+            msg = (f"must be <= {MAX_SEGMENTS} (got {got!r}): {SEGMENTS_LIMIT_REASON}; "
+                   f"solver: forward takes up to {MAX_FORWARD_SEGMENTS}")
         elif loc == "segments":
-            msg += (": beyond it the path generator's weights degenerate (with W = 1 at "
-                    "M = 600 its answer is 5 decades low; docs/method.md §2.7)")
+            msg += ": " + SEGMENTS_LIMIT_REASON
     elif kind in ("model_type", "dict_type", "model_attributes_type"):
         msg = f"must be a mapping of keys (got {got!r})"
     elif kind.endswith("_type") or kind.endswith("_parsing"):

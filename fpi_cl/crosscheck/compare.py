@@ -131,7 +131,7 @@ def run_crosscheck(config: SolveConfig, device=None, segments=DEFAULT_SEGMENTS,
     """Both codes on the config's case; returns rows and what was run."""
     from fpi_cl.crosscheck.analog import Medium as McxMedium, Region
     from fpi_cl.crosscheck.mcx import load_pmcxcl
-    from fpi_cl.solvers.forward import time_of_flight_ns
+    from fpi_cl.config.solve import LENGTH_UNITS
     from fpi_cl.solvers.registry import solve
     check_case(config)
     import importlib.util
@@ -155,6 +155,11 @@ def run_crosscheck(config: SolveConfig, device=None, segments=DEFAULT_SEGMENTS,
     mcx_value = interpolate_log(mcx.path_lengths, mcx.value[0], at)
     mcx_err = mcx_value * np.interp(at, mcx.path_lengths,
                                     mcx.stderr[0] / np.maximum(mcx.value[0], 1e-300))
+    # a reading next to a gate no photon reached is no measurement (its log interpolation
+    # would give a number near 1e-300): 0, and no comparison is made there
+    empty = np.interp(at, mcx.path_lengths, (mcx.value[0] <= 0.0).astype(np.float64)) > 0.0
+    mcx_value = np.where(empty, 0.0, mcx_value)
+    mcx_err = np.where(empty, math.nan, mcx_err)
     fpi, ess = {}, {}
     base = config.model_dump(mode="json", exclude_none=True)
     base["receiver"]["position"] = [float(c) for c in
@@ -174,7 +179,9 @@ def run_crosscheck(config: SolveConfig, device=None, segments=DEFAULT_SEGMENTS,
     rows = []
     for i, s in enumerate(centres):
         values = {mm: fpi[mm][float(s)] for mm in fpi}
-        rows.append(Row(float(s), time_of_flight_ns(config, float(s)) or 0.0, float(mcx_value[i]),
+        # t = n S / c with the n both codes ran (1 where the config gives none)
+        t_ns = medium.refractive_index * float(s) / LENGTH_UNITS[config.length_unit]
+        rows.append(Row(float(s), t_ns, float(mcx_value[i]),
                         float(mcx_err[i]), delay,
                         values, richardson(values), {mm: ess[mm][float(s)] for mm in ess}))
     warnings = []
