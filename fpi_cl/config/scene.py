@@ -16,7 +16,7 @@ import numpy as np
 from pydantic import Field, ValidationError, field_validator, model_validator
 
 from fpi_cl.config.yaml_input import apply_settings
-from fpi_cl.config.solve import (check_epsilon, check_physical_medium, MAX_COORDINATE, MAX_PATHS, MAX_SEGMENTS, MAX_WORK_GROUP, Medium, Strict, _format_error, _integer, _power_of_two, _unit, _vector, read_yaml,
+from fpi_cl.config.solve import (check_epsilon, check_physical_medium, MIN_EPSILON, MAX_COORDINATE, MAX_PATHS, MAX_SEGMENTS, MAX_WORK_GROUP, Medium, Strict, _format_error, _integer, _power_of_two, _unit, _vector, read_yaml,
                      validate_config)
 
 Vec3 = tuple[float, float, float]
@@ -140,8 +140,9 @@ class RenderConfig(Strict):
     # `generator`, ω and S first, then a path from the split generator (§6.3).
     sampler: Literal["guided", "generator"] = "guided"
     # The joint weight (docs/method.md §3), with the local σ_b of the media: `fpi-rt`, or
-    # `fpi-sw`, exp(−α (1 − T·T')) with α = 1/(σ_b μ Δs) (ε is then unused).
-    weight: Literal["fpi-rt", "fpi-sw"] = "fpi-rt"
+    # `fpi-sw`, exp(−α (1 − T·T')) with α = 1/(σ_b μ Δs) (ε is then unused); or
+    # `physical`, the normalised kernel of σ_a = μa, σ_b = μs and HG's g (§3.5), ε > 0.
+    weight: Literal["fpi-rt", "fpi-sw", "physical"] = "fpi-rt"
     # The path generator's split proposal, as for solves (docs/method.md §2); `generator` only.
     midpoint: Literal["bridge", "uniform", "dissertation"] = "bridge"
     emitter: Emitter = Emitter()
@@ -173,6 +174,10 @@ class RenderConfig(Strict):
                              "objects may still have σ_b = 0, where only straight joints count)")
         check_epsilon(self.medium, self.weight)
         check_physical_medium(self.medium, self.weight)
+        if self.weight == "physical" and self.medium.epsilon < MIN_EPSILON:
+            raise ValueError(f"medium.epsilon: must be >= {MIN_EPSILON:g} for a render with weight: "
+                             f"physical (got {self.medium.epsilon!r}): ε = 0 keeps the unscattered "
+                             "direction exactly, a delta that no render sampler can draw")
         r, e = self.receiver, self.emitter
         up, n = np.array(r.up), np.array(r.normal)
         if np.linalg.norm(up - np.dot(up, n) * n) < 1e-6 * np.linalg.norm(up):

@@ -29,6 +29,8 @@ from fpi_cl.model import records as logsum
 from fpi_cl.model.media import Media
 from fpi_cl.model.media_weights import LAMBDA_CEILING
 from fpi_cl.model.records import CHUNK, pow2_at_least
+from fpi_cl.model.physical import log_joint_physical
+from fpi_cl.model.physical_media import LAMBDA_CEILING as PHYSICAL_LAMBDA_CEILING, build_physical_media_fit
 from fpi_cl.model.weights import fit_joint_weights, log_joint_series, phase_norm
 from fpi_cl.render import guided
 from fpi_cl.solvers.generation import WEIGHT_CODES, generator_defines, seed_args
@@ -181,6 +183,7 @@ class Renderer:
         self.table = fit.table
         self.lambda_max = plan.lambda_max
         self.weights = {**fit.summary(), "ds_max": plan.ds_max, "mu": m.mu, "epsilon": m.epsilon}
+        self.physical = self.config.weight == "physical"
         self.guide = guided.scene_constants(self.config, plan.lambda_max)
         self.weights["model"] = self.config.weight
 
@@ -193,6 +196,8 @@ class Renderer:
                  FPI_ARCLENGTH_LOG=int(c.arclength.sampling == "log"),
                  FPI_GUIDED=int(c.sampler == "guided"),
                  FPI_MEDIA_SERIES_TERMS=self.series_terms)
+        if self.physical:   # FPI-RT and FPI-SW builds keep their options (and bits)
+            d.update(FPI_MEDIA_PHYSICAL=1, FPI_MEDIA_WARP=int(self.table.warp > 0.0))
         d.update(self.media.kernel_arrays(self.real)["defines"])
         return d
 
@@ -212,6 +217,8 @@ class Renderer:
         us, ts, ul, tl = self.weight_shape
         # FPI-SW: joint_log_weight_at takes N_p/(2μ) as its α (weights.clh).
         sw = self.phase_norm / (2.0 * self.config.medium.mu) if self.config.weight == "fpi-sw" else 0.0
+        if self.physical:
+            sw = self.table.warp          # the t axis' warp 1/t0 (FPI_MEDIA_WARP, weights.clh)
         return self.host.weight_args(self._buffers["weights"], us, ts, ul, tl, self.table.c0,
                                      self.table.inv_2eps2, sw)
 
@@ -241,6 +248,8 @@ class Renderer:
         m = self.config.medium
         lam = np.concatenate([[0.0], np.geomspace(1e-8, max(self.lambda_max, 1e-7), 47)])
         t = np.linspace(0.0, 4.0, 32)
+        if self.physical:   # HG is peaked at t = 0: probe the table's warped axis there too
+            t = np.unique(np.concatenate([t, np.geomspace(1e-6, 4.0, 48)]))
         # Exact values at the inputs as the device holds them: rounding λ and t to float
         # is an error of the inputs, not of the weight function.
         lam, t = (np.asarray(a, self.real).astype(np.float64) for a in (lam, t))
@@ -253,7 +262,10 @@ class Renderer:
             err = np.abs(got - exact) / np.maximum(1.0, np.abs(exact))
             self.weights["max_error_all"] = float(err.max())
             return float(err.max())
-        exact = np.concatenate([log_joint_series(np.sqrt(t), float(l), m.mu, m.epsilon) for l in lam])
+        if self.physical:
+            exact = np.concatenate([log_joint_physical(t, float(l), m.g, m.epsilon) for l in lam])
+        else:
+            exact = np.concatenate([log_joint_series(np.sqrt(t), float(l), m.mu, m.epsilon) for l in lam])
         # Float holds log K to |log K| 2^-24: 1e-5 is resolvable where |log K| <= 64 (below
         # e^-64 a joint's weight is nil beside any straight path's anyway).
         err = np.abs(got - exact)
@@ -409,7 +421,7 @@ def pass_plan(spp: int) -> tuple[int, int]:
 @dataclass(frozen=True)
 class WeightPlan:
     """The joint weights a scene needs, decided from the config and media alone."""
-    fit: object                 # media_weights.MediaWeightFit
+    fit: object                 # media_weights.MediaWeightFit (physical_media.PhysicalMediaFit)
     lambda_max: float
     ds_max: float
     phase_norm: float
@@ -417,14 +429,17 @@ class WeightPlan:
 
 def weight_plan(config: RenderConfig, media: Media, plane: ImagePlane) -> WeightPlan:
     """λ = σ_b Δs N_p over the scene and the fit that covers it; UserError naming the cause
-    when no fit can (checked for every config before the first render starts)."""
+    when no fit can (checked for every config before the first render starts).
+    weight: physical: λ = σ_b Δs (N_p = 1, HG is normalised), its own table."""
     m = config.medium
     corners = plane.corner + np.array([[0, 0], [1, 0], [0, 1], [1, 1]]) @ np.stack(
         [plane.col_step * plane.columns, plane.row_step * plane.rows])
     s_bound = arclength_bound(config.emitter.position, corners, config.segments)
     ds_max = config.arclength.max_factor * s_bound / config.segments
-    norm = phase_norm(m.mu)
     sigma_b = media.sigma_b_max()
+    if config.weight == "physical":
+        return physical_weight_plan(config, sigma_b, ds_max)
+    norm = phase_norm(m.mu)
     lam_max = sigma_b * ds_max * norm
     if lam_max > LAMBDA_CEILING:
         where = "medium" if sigma_b <= m.sigma_b else "objects"
@@ -437,6 +452,23 @@ def weight_plan(config: RenderConfig, media: Media, plane: ImagePlane) -> Weight
     except ValueError as err:
         raise UserError(f"medium: {err}") from None
     return WeightPlan(fit, lam_max, ds_max, norm)
+
+
+def physical_weight_plan(config: RenderConfig, sigma_b: float, ds_max: float) -> WeightPlan:
+    m = config.medium
+    lam_max = sigma_b * ds_max
+    if not lam_max <= PHYSICAL_LAMBDA_CEILING:
+        where = "medium" if sigma_b <= m.sigma_b else "objects"
+        raise UserError(f"segments: {config.segments} are too few for this scene: σ_b Δs reaches "
+                        f"{lam_max:.3g} > {PHYSICAL_LAMBDA_CEILING:g} scatterings per segment (σ_b up "
+                        f"to {sigma_b:.3g} from {where}; Δs up to {ds_max:.3g} from the receiver's "
+                        f"extent and arclength.max_factor {config.arclength.max_factor:g}): use more "
+                        "segments")
+    fit = build_physical_media_fit(m.g, m.epsilon, lam_max)
+    if fit.table.max_error > WEIGHT_ERROR_LIMIT:
+        raise UserError(f"medium.g: {m.g:g} is too strongly peaked for the render's physical weight "
+                        f"table (log K error {fit.table.max_error:.2g} > {WEIGHT_ERROR_LIMIT:g})")
+    return WeightPlan(fit, lam_max, ds_max, 1.0)
 
 
 def check_device_memory(media: Media, device, real) -> dict:
