@@ -5,6 +5,7 @@ integrated over (θ, S), for both samplers; a heterogeneous scene's bits for any
 work-group size; and the refusals (ε = 0, g without physical, physical without g)."""
 from __future__ import annotations
 
+import json
 import math
 
 import numpy as np
@@ -127,6 +128,8 @@ PHYSICAL = {"weight": "physical", "medium": {"g": 0.9, "epsilon": 0.1, "mu": 1.0
      ["medium.epsilon", "physical", "delta"]),
     ("g without physical", {"medium": {"g": 0.9}}, ["medium.g", "physical"]),
     ("physical without g", {"weight": "physical"}, ["medium.g", "required"]),
+    ("g too backward for the table", {"weight": "physical", "medium": {"g": -0.9, "epsilon": 0.1}},
+     ["medium.g", "-0.9", "table"]),
     ("too few segments for σ_b Δs", {**PHYSICAL, "segments": 5,
                                      "medium": {"g": 0.9, "epsilon": 0.1, "sigma_b": 200.0}},
      ["segments", "σ_b Δs"]),
@@ -135,3 +138,18 @@ def test_physical_refusals(tmp_path, what, changes, names):
     path = write_scene(tmp_path, changes)
     out = tmp_path / "out"
     assert_bad(invoke("render", path, "--out", out), *names, out=out)
+
+
+@pytest.mark.opencl
+def test_cli_renders_physical(tmp_path):
+    """`fpi-cl render` with weight: physical writes its files; the sidecar names the model,
+    HG's g and the measured weight error."""
+    path = write_scene(tmp_path, {**PHYSICAL, "medium": {"g": 0.8, "epsilon": 0.2}})
+    out = tmp_path / "out"
+    result = invoke("render", path, "--out", out)
+    assert result.exit_code == 0, (result.output, result.stderr)
+    side = json.loads((out / "scene.json").read_text())
+    assert side["weights"]["model"] == "physical" and side["weights"]["g"] == 0.8
+    assert side["weights"]["max_error"] <= 1e-5
+    assert side["config"]["weight"] == "physical"
+    assert (out / "scene.exr").exists()
