@@ -127,7 +127,10 @@ class RenderResult:
             "seed": self.config.seed,
             "device": self.device,
             "host": platform.node(),
-            "quantity": quantity + "; L = ∫_{S_min}^{S_max} G_M dS (eq. 6.1)",
+            "quantity": quantity + "; L = ∫_{S_min}^{S_max} G_M dS (eq. 6.1)"
+                        + ("; weight: physical: L is the time-integrated radiance of a unit pencil "
+                           "impulse, per launched photon (docs/physical.md §6)"
+                           if self.config.weight == "physical" else ""),
             "pixels": list(self.config.receiver.pixels),
             "paths": self.paths,
             "paths_per_pixel": self.config.paths_per_pixel,

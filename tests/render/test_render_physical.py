@@ -151,5 +151,5 @@ def test_cli_renders_physical(tmp_path):
     side = json.loads((out / "scene.json").read_text())
     assert side["weights"]["model"] == "physical" and side["weights"]["g"] == 0.8
     assert side["weights"]["max_error"] <= 1e-5
-    assert side["config"]["weight"] == "physical"
+    assert side["config"]["weight"] == "physical" and "time-integrated radiance" in side["quantity"]
     assert (out / "scene.exr").exists()
