@@ -38,3 +38,20 @@ def runner():
 
 def invoke(*args):
     return runner().invoke(cli.main, [str(a) for a in args])
+
+
+def assert_axis_pixel_matches_solve(value: float, se: float, solver, segments: int, distance: float,
+                                    paths: int = 20000) -> None:
+    """A render's on-axis pixel (value ± se) against `solver`'s G integrated over θ (10
+    Gauss–Legendre nodes on [0, π/2]) and S (16 in log u over [1e-6, 1], S up to 4 S_min):
+    within 4 combined standard errors, with the quadrature's own 1 % (its node-count
+    comparison) added."""
+    import math
+    import numpy as np
+    from numpy.polynomial.legendre import leggauss
+    from fpi_cl.studies.render_sampler import on_axis_pixel_quadrature
+    gt, wt = leggauss(10)
+    theta, w_theta = (gt + 1) * np.pi / 4, wt * np.pi / 4
+    total, var = on_axis_pixel_quadrature(solver, segments, distance, theta, w_theta, 16, 1e-6, 4.0, paths)
+    tol = 4.0 * math.sqrt(se ** 2 + var + (0.01 * total) ** 2)
+    assert abs(value - total) < tol, f"render {value:.5g} ± {se:.2g} vs solve quadrature {total:.5g}"

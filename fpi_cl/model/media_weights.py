@@ -77,6 +77,54 @@ def cubic_weights(f):
             (-(f + 1.0) * f * (f - 2.0) / 2.0), ((f + 1.0) * f * (f - 1.0) / 6.0))
 
 
+def interpolate_h(values: np.ndarray, pu, pt) -> np.ndarray:
+    """The kernels' table lookup (double arithmetic) at fractional node positions pu (rows)
+    and pt (columns), already clipped into the table: a 4-point cubic in u (stencil rows
+    i-1 .. i+2, clamped so the end intervals extrapolate the end cubic), linear in t."""
+    u_last, t_last = values.shape[0] - 1, values.shape[1] - 1
+    i = np.clip(pu.astype(np.int64), 1, u_last - 2)
+    j = np.minimum(pt.astype(np.int64), t_last - 1)
+    f, g = pu - i, pt - j
+    v = values.astype(np.float64)
+    out = 0.0
+    for k, w in zip(range(-1, 3), cubic_weights(f)):
+        row = v[i + k, j] + g * (v[i + k, j + 1] - v[i + k, j])
+        out = out + w * row
+    return out
+
+
+def size_by_measurement(measure, u_hi: float, t_max: float, tolerance: float):
+    """The adaptive sizing both media tables use. `measure(u_step, t_step, n_u, n_t)`
+    builds h on a grid twice as fine as the table's nodes and returns (table, err): the
+    table (its even subgrid) and |Δ log K| on the fine grid. The axis whose between-node
+    error is largest is halved until the largest error is below `tolerance`, an axis
+    whose refinement stopped paying (h not smooth there, or float32 rounding) rests, or
+    the table would pass MAX_TABLE_NODES. Returns (table, worst error)."""
+    u_step, t_step = 0.25, t_max / 32
+    stalled = {"u": False, "t": False}
+    last = {"u": math.inf, "t": math.inf}
+    while True:
+        n_u = max(4, int(math.ceil(u_hi / u_step - 1e-9)) + 1)
+        n_t = int(round(t_max / t_step)) + 1
+        table, err = measure(u_step, t_step, n_u, n_t)
+        e = {"u": float(np.max(err[1::2, ::2])),      # between u nodes
+             "t": float(np.max(err[::2, 1::2]))}      # between t nodes
+        worst = max(e["u"], e["t"], float(np.max(err[1::2, 1::2])))
+        for axis in e:
+            stalled[axis] = stalled[axis] or e[axis] > 0.5 * last[axis]
+        live = {a: v for a, v in e.items() if not stalled[a] and v > tolerance}
+        top = max(live.values(), default=0.0)
+        refine = [a for a, v in live.items() if v >= 0.25 * top or worst > 2.0 * top]
+        if worst <= tolerance or not refine or n_u * n_t * 2 > MAX_TABLE_NODES:
+            return table, worst
+        for axis in ("u", "t"):
+            last[axis] = e[axis] if axis in refine else math.inf
+        if "u" in refine:
+            u_step *= 0.5
+        if "t" in refine:
+            t_step *= 0.5
+
+
 @dataclass(frozen=True)
 class MediaWeightTable:
     """h(u, t) at u = i / u_scale (i = 0..u_last), t = j / t_scale (j = 0..t_last), row-major
@@ -115,15 +163,7 @@ class MediaWeightTable:
         t = np.asarray(t, dtype=np.float64)
         pu = np.clip(np.log1p(lam) * self.u_scale, 0.0, self.u_last)
         pt = np.clip(t * self.t_scale, 0.0, self.t_last)
-        i = np.clip(pu.astype(np.int64), 1, self.u_last - 2)     # stencil i-1 .. i+2
-        j = np.minimum(pt.astype(np.int64), self.t_last - 1)
-        f, g = pu - i, pt - j
-        v = self.values.astype(np.float64)
-        out = 0.0
-        for k, w in zip(range(-1, 3), cubic_weights(f)):
-            row = v[i + k, j] + g * (v[i + k, j + 1] - v[i + k, j])
-            out = out + w * row
-        return out
+        return interpolate_h(self.values, pu, pt)
 
     def log_joint(self, lam, t) -> np.ndarray:
         """log K(λ, t) as the kernel computes it (joint_log_weight_at in weights.clh)."""
@@ -143,12 +183,7 @@ def exact_log_joint(lam, t, mu: float, eps: float, h_values: np.ndarray) -> np.n
 
 @lru_cache(maxsize=16)
 def _build(mu: float, eps: float, u_hi: float, tolerance: float) -> MediaWeightTable:
-    u_step, t_step = 0.25, T_MAX / 32
-    stalled = {"u": False, "t": False}
-    last = {"u": math.inf, "t": math.inf}
-    while True:
-        n_u = max(4, int(math.ceil(u_hi / u_step - 1e-9)) + 1)
-        n_t = int(round(T_MAX / t_step)) + 1
+    def measure(u_step, t_step, n_u, n_t):
         fine_u = 0.5 * u_step * np.arange(2 * n_u - 1)
         fine_t = np.linspace(0.0, T_MAX, 2 * n_t - 1)
         fine = h_nodes(fine_u, fine_t, mu, eps)
@@ -157,24 +192,10 @@ def _build(mu: float, eps: float, u_hi: float, tolerance: float) -> MediaWeightT
         lam = np.expm1(fine_u)[:, None]
         exact = exact_log_joint(lam, fine_t[None, :], mu, eps, fine)
         approx = table.log_joint(np.broadcast_to(lam, fine.shape), np.broadcast_to(fine_t, fine.shape))
-        err = np.abs(approx - exact)
-        e = {"u": float(np.max(err[1::2, ::2])),      # between u nodes
-             "t": float(np.max(err[::2, 1::2]))}      # between t nodes
-        worst = max(e["u"], e["t"], float(np.max(err[1::2, 1::2])))
-        for axis in e:   # an axis whose refinement stopped paying (h not smooth there) rests
-            stalled[axis] = stalled[axis] or e[axis] > 0.5 * last[axis]
-        live = {a: v for a, v in e.items() if not stalled[a] and v > tolerance}
-        top = max(live.values(), default=0.0)
-        refine = [a for a, v in live.items() if v >= 0.25 * top or worst > 2.0 * top]
-        if worst <= tolerance or not refine or n_u * n_t * 2 > MAX_TABLE_NODES:
-            return MediaWeightTable(table.values, table.u_scale, table.t_scale, mu, eps,
-                                    table.lambda_max, worst)
-        for axis in ("u", "t"):
-            last[axis] = e[axis] if axis in refine else math.inf
-        if "u" in refine:
-            u_step *= 0.5
-        if "t" in refine:
-            t_step *= 0.5
+        return table, np.abs(approx - exact)
+    table, worst = size_by_measurement(measure, u_hi, T_MAX, tolerance)
+    return MediaWeightTable(table.values, table.u_scale, table.t_scale, mu, eps,
+                            table.lambda_max, worst)
 
 
 def build_media_weight_table(mu: float, eps: float, lambda_max: float,

@@ -35,7 +35,7 @@ from functools import lru_cache
 
 import numpy as np
 
-from fpi_cl.model.media_weights import MAX_TABLE_NODES, _log_add, cubic_weights
+from fpi_cl.model.media_weights import _log_add, interpolate_h, size_by_measurement
 from fpi_cl.model.physical import (POISSON_MEAN_CEILING, WARP_BELOW, hg_width, log_broad_physical, log_hg,
                                    narrow_constants)
 from fpi_cl.model.weights import T_MAX, TABLE_TOLERANCE
@@ -111,15 +111,7 @@ class PhysicalMediaTable:
         lam = np.asarray(lam, dtype=np.float64)
         pu = np.clip(np.log1p(lam) * self.u_scale, 0.0, self.u_last)
         pt = np.clip(self.w(t) * self.t_scale, 0.0, self.t_last)
-        i = np.clip(pu.astype(np.int64), 1, self.u_last - 2)     # stencil i-1 .. i+2
-        j = np.minimum(pt.astype(np.int64), self.t_last - 1)
-        f, s = pu - i, pt - j
-        v = self.values.astype(np.float64)
-        out = 0.0
-        for k, wk in zip(range(-1, 3), cubic_weights(f)):
-            row = v[i + k, j] + s * (v[i + k, j + 1] - v[i + k, j])
-            out = out + wk * row
-        return out
+        return interpolate_h(self.values, pu, pt)
 
     def log_joint(self, lam, t) -> np.ndarray:
         """log K(λ, t) as the kernel computes it (joint_log_weight_at, FPI_MEDIA_PHYSICAL)."""
@@ -139,12 +131,8 @@ def _build(g: float, eps: float, u_hi: float, tolerance: float) -> PhysicalMedia
     warp = t_warp(g)
     w_max = math.log1p(T_MAX * warp) if warp > 0.0 else T_MAX
     c0, inv = narrow_constants(0.0, eps)
-    u_step, w_step = 0.25, w_max / 32
-    stalled = {"u": False, "t": False}
-    last = {"u": math.inf, "t": math.inf}
-    while True:
-        n_u = max(4, int(math.ceil(u_hi / u_step - 1e-9)) + 1)
-        n_t = int(round(w_max / w_step)) + 1
+
+    def measure(u_step, w_step, n_u, n_t):
         fine_u = 0.5 * u_step * np.arange(2 * n_u - 1)
         fine_w = np.linspace(0.0, w_max, 2 * n_t - 1)
         fine_t = np.minimum(np.expm1(fine_w) / warp, T_MAX) if warp > 0.0 else fine_w
@@ -155,24 +143,10 @@ def _build(g: float, eps: float, u_hi: float, tolerance: float) -> PhysicalMedia
         lam_g = np.broadcast_to(lam[:, None], fine.shape)
         t_g = np.broadcast_to(fine_t[None, :], fine.shape)
         exact = _log_add(c0 - lam_g - t_g * inv, fine + log_one_minus_exp(lam_g))
-        err = np.abs(table.log_joint(lam_g, t_g) - exact)
-        e = {"u": float(np.max(err[1::2, ::2])),      # between u nodes
-             "t": float(np.max(err[::2, 1::2]))}      # between w nodes
-        worst = max(e["u"], e["t"], float(np.max(err[1::2, 1::2])))
-        for axis in e:   # an axis whose refinement stopped paying (float32 rounding) rests
-            stalled[axis] = stalled[axis] or e[axis] > 0.5 * last[axis]
-        live = {a: v for a, v in e.items() if not stalled[a] and v > tolerance}
-        top = max(live.values(), default=0.0)
-        refine = [a for a, v in live.items() if v >= 0.25 * top or worst > 2.0 * top]
-        if worst <= tolerance or not refine or n_u * n_t * 2 > MAX_TABLE_NODES:
-            return PhysicalMediaTable(table.values, table.u_scale, table.t_scale, warp, g, eps,
-                                      table.lambda_max, worst)
-        for axis in ("u", "t"):
-            last[axis] = e[axis] if axis in refine else math.inf
-        if "u" in refine:
-            u_step *= 0.5
-        if "t" in refine:
-            w_step *= 0.5
+        return table, np.abs(table.log_joint(lam_g, t_g) - exact)
+    table, worst = size_by_measurement(measure, u_hi, w_max, tolerance)
+    return PhysicalMediaTable(table.values, table.u_scale, table.t_scale, warp, g, eps,
+                              table.lambda_max, worst)
 
 
 def build_physical_media_table(g: float, eps: float, lambda_max: float,

@@ -26,7 +26,7 @@ from fpi_cl.config.solve import parse_solve_config
 from fpi_cl.render.renderer import Renderer
 from fpi_cl.config.scene import ImagePlane, arclength_roots, parse_render_config
 from fpi_cl.solvers.generation import GenerationSolver
-from fpi_cl.studies.render_sampler import on_axis_pixel_quadrature
+from tests.helpers import assert_axis_pixel_matches_solve
 
 pyopenvdb = pytest.importorskip("pyopenvdb")
 
@@ -128,11 +128,7 @@ def test_homogeneous_pixel_equals_solve_quadrature(device):
     assert res.ess[0, 0] > 1000
     solver = GenerationSolver(parse_solve_config(dict(segments=m, paths=20000, medium=WIDE,
                                                       arclength=5.0)), device)
-    gt, wt = leggauss(10)
-    theta, w_theta = (gt + 1) * np.pi / 4, wt * np.pi / 4
-    total, var = on_axis_pixel_quadrature(solver, m, d, theta, w_theta, 16, 1e-6, 4.0, 20000)
-    tol = 4.0 * math.sqrt(se ** 2 + var + (0.01 * total) ** 2)
-    assert abs(value - total) < tol, f"render {value:.5g} ± {se:.2g} vs solve quadrature {total:.5g}"
+    assert_axis_pixel_matches_solve(value, se, solver, m, d)
 
 
 # --- symmetries -------------------------------------------------------------------------

@@ -10,15 +10,13 @@ import math
 
 import numpy as np
 import pytest
-from numpy.polynomial.legendre import leggauss
 
-from tests.helpers import invoke
+from tests.helpers import assert_axis_pixel_matches_solve, invoke
 from fpi_cl.config.scene import parse_render_config
 from fpi_cl.config.solve import parse_solve_config
 from fpi_cl.model.physical import log_joint_physical
 from fpi_cl.render.renderer import Renderer
 from fpi_cl.solvers.generation import GenerationSolver
-from fpi_cl.studies.render_sampler import on_axis_pixel_quadrature
 from tests.render.test_render_cli import assert_bad, write_scene
 
 # Wide enough that both samplers and the solve converge at M = 6 (ESS in the thousands).
@@ -88,11 +86,7 @@ def test_homogeneous_pixel_equals_physical_solve_quadrature(device, sampler):
     solver = GenerationSolver(parse_solve_config(dict(segments=m, paths=20000, weight="physical",
                                                       solver="generation", medium=MEDIUM,
                                                       arclength=5.0)), device)
-    gt, wt = leggauss(10)
-    theta, w_theta = (gt + 1) * np.pi / 4, wt * np.pi / 4
-    total, var = on_axis_pixel_quadrature(solver, m, d, theta, w_theta, 16, 1e-6, 4.0, 20000)
-    tol = 4.0 * math.sqrt(se ** 2 + var + (0.01 * total) ** 2)
-    assert abs(value - total) < tol, f"render {value:.5g} ± {se:.2g} vs solve quadrature {total:.5g}"
+    assert_axis_pixel_matches_solve(value, se, solver, m, d)
 
 
 # --- heterogeneous media, reproducibility -------------------------------------------------
