@@ -126,16 +126,12 @@ def size_by_measurement(measure, u_hi: float, t_max: float, tolerance: float):
 
 
 @dataclass(frozen=True)
-class MediaWeightTable:
-    """h(u, t) at u = i / u_scale (i = 0..u_last), t = j / t_scale (j = 0..t_last), row-major
-    by u, float32 as the kernels read it; the narrow part's constants beside it."""
+class MediaTableNodes:
+    """A (u, t) table as the kernels read it: values at u = i / u_scale (i = 0..u_last) and
+    t = j / t_scale (j = 0..t_last), row-major by u, float32."""
     values: np.ndarray          # (u_last + 1, t_last + 1) float32, u_last >= 3
     u_scale: float
     t_scale: float
-    mu: float
-    epsilon: float
-    lambda_max: float           # the largest λ the table covers
-    max_error: float            # measured max |Δ log K| (host mirror, double arithmetic)
 
     @property
     def u_last(self) -> int:
@@ -144,6 +140,15 @@ class MediaWeightTable:
     @property
     def t_last(self) -> int:
         return self.values.shape[1] - 1
+
+
+@dataclass(frozen=True)
+class MediaWeightTable(MediaTableNodes):
+    """FPI-RT's h(u, t) (MediaTableNodes), the narrow part's constants beside it."""
+    mu: float
+    epsilon: float
+    lambda_max: float           # the largest λ the table covers
+    max_error: float            # measured max |Δ log K| (host mirror, double arithmetic)
 
     @property
     def c0(self) -> float:

@@ -35,7 +35,7 @@ from functools import lru_cache
 
 import numpy as np
 
-from fpi_cl.model.media_weights import _log_add, interpolate_h, size_by_measurement
+from fpi_cl.model.media_weights import MediaTableNodes, _log_add, interpolate_h, size_by_measurement
 from fpi_cl.model.physical import (POISSON_MEAN_CEILING, WARP_BELOW, hg_width, log_broad_physical, log_hg,
                                    narrow_constants)
 from fpi_cl.model.weights import T_MAX, TABLE_TOLERANCE
@@ -73,25 +73,14 @@ def exact_log_joint(lam, t, g: float, eps: float) -> np.ndarray:
 
 
 @dataclass(frozen=True)
-class PhysicalMediaTable:
-    """h(u, w) at u = i / u_scale (i = 0..u_last), w = j / t_scale (j = 0..t_last), row-major
-    by u, float32 as the kernels read it; w = log(1 + t·warp) (warp 0: w = t)."""
-    values: np.ndarray          # (u_last + 1, t_last + 1) float32, u_last >= 3
-    u_scale: float
-    t_scale: float
+class PhysicalMediaTable(MediaTableNodes):
+    """h(u, w) (MediaTableNodes, its second axis w = j / t_scale), w = log(1 + t·warp)
+    (warp 0: w = t)."""
     warp: float
     g: float
     epsilon: float
     lambda_max: float           # the largest λ the table covers
     max_error: float            # measured max |Δ log K| (host mirror, double arithmetic)
-
-    @property
-    def u_last(self) -> int:
-        return self.values.shape[0] - 1
-
-    @property
-    def t_last(self) -> int:
-        return self.values.shape[1] - 1
 
     @property
     def c0(self) -> float:
