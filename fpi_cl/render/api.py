@@ -13,7 +13,7 @@ from typing import Optional
 
 import numpy as np
 
-from fpi_cl.errors import Interrupted
+from fpi_cl.errors import Interrupted, UserError
 from fpi_cl.render.renderer import Renderer, RenderResult, prepare_scene, render_scene
 from fpi_cl.solvers.result import ProgressHook, split_log10
 
@@ -55,10 +55,13 @@ class RenderImages(RenderResult):
 
 def render(config, device=None, out=None, progress=None, paths_per_pixel: Optional[int] = None,
            seed: Optional[int] = None, time_limit: Optional[float] = None,
-           settings=()) -> RenderImages:
+           settings=(), scheduler: Optional[str] = None) -> RenderImages:
     """Render `config` (a RenderConfig, a dict or a YAML path) and return its images.
 
-    device: a Device or a --device spec (index or name substring).
+    device: a Device or a --device spec (index or name substring; "all" or a list such as
+      "0,2" splits the render over those devices).
+    scheduler: a Dask scheduler address or "local:N", as --scheduler (docs/cluster.md).
+      A split render has the bits of one device of its kind.
     out: a folder (made if missing) for NAME.exr, NAME.png, NAME_error.exr, NAME.json,
       written atomically as `fpi-cl render --out` writes them; None writes nothing.
     progress: True (a tqdm.auto bar), False/None, or a callable(done, total) in samples.
@@ -71,7 +74,14 @@ def render(config, device=None, out=None, progress=None, paths_per_pixel: Option
     clock = RunClock()
     scene = prepare_scene(config, paths_per_pixel, seed, settings)
     cols, rows = scene.config.receiver.pixels
-    dev = device if isinstance(device, Device) else open_device(device)
+    if scheduler is not None and isinstance(device, Device):
+        raise UserError("scheduler: each worker opens its own device; give device as a spec "
+                        "(e.g. '0' or 'cpu'), not a Device of this process")
+    pool = None
+    if not isinstance(device, Device):
+        from fpi_cl.distributed import open_pool
+        pool = open_pool(device, scheduler)       # None: one device
+    dev = device if isinstance(device, Device) else pool if pool is not None else open_device(device)
     if out is not None:
         from fpi_cl.io.output import prepare_out_dir
         out = prepare_out_dir(out)
@@ -79,17 +89,28 @@ def render(config, device=None, out=None, progress=None, paths_per_pixel: Option
                         f"rendering {scene.config.output.name}")
     try:
         if out is None:
-            result = Renderer(scene.config, dev, media=scene.media).run(hook, time_limit)
+            if pool is None:
+                result = Renderer(scene.config, dev, media=scene.media).run(hook, time_limit)
+            else:
+                from fpi_cl.distributed import render as pool_render
+                result = pool_render(scene, pool, hook, time_limit)
             files, statistics = {}, result.sidecar(scene.source)
             # what the sidecar would carry had it been written
-            statistics["provenance"] = provenance(scene.config, dev, clock, scene.source)
+            statistics["provenance"] = provenance(scene.config, dev, clock, scene.source,
+                                                  **getattr(pool, "provenance_extra", {}))
         else:
-            files, _, result = render_scene(scene, dev, out, hook, time_limit)
+            if pool is None:
+                files, _, result = render_scene(scene, dev, out, hook, time_limit)
+            else:
+                from fpi_cl.distributed import render_scene as pool_render_scene
+                files, _, result = pool_render_scene(scene, pool, out, hook, time_limit)
             # what was written, the EXR's scale and the file names included
             statistics = json.loads(files["sidecar"].read_text(encoding="utf-8"))
     except KeyboardInterrupt:
         raise Interrupted([]) from None
     finally:
         hook.close()
+        if pool is not None:
+            pool.close()
     base = {f.name: getattr(result, f.name) for f in fields(RenderResult)}
     return RenderImages(**base, source=scene.source, files=files, statistics=statistics)

@@ -87,6 +87,20 @@ def test_api_solve_takes_a_device_list(device):
         fpi_cl.solve(cfg, device=device, scheduler="local:1")
 
 
+def test_api_render_takes_a_device_list(device, tmp_path):
+    """fpi_cl.render(device="0,0") returns one device's arrays (and writes its files), the
+    split in the provenance."""
+    import fpi_cl
+    keys = dict(paths_per_pixel=100, seed=3, settings=["receiver.pixels=[10,7]", "segments=6"])
+    one = fpi_cl.render("configs/render/demo.yaml", device=device, **keys)
+    two = fpi_cl.render("configs/render/demo.yaml", device="0,0", **keys)
+    assert np.array_equal(two.records, one.records)
+    np.testing.assert_array_equal(two.log10, one.log10)
+    assert two.statistics["provenance"]["split"] == {"devices": 2}
+    written = fpi_cl.render("configs/render/demo.yaml", device="0,0", out=tmp_path, **keys)
+    assert np.array_equal(written.records, one.records) and (tmp_path / "demo.json").exists()
+
+
 def test_tiles_cover_the_image_in_powers_of_two():
     for n, workers in [(70, 2), (1, 2), (4096, 3), (9, 1)]:
         parts = tiles(n, workers)
