@@ -140,3 +140,21 @@ def test_forward_block_refusals():
         parse_solve_config(physical("integrate", 0.0, forward=dict(guide="diffusion", defensive=0.0)))
     with pytest.raises(UserError, match="forward.guide"):
         parse_solve_config(physical("integrate", 0.0, forward=dict(guide="bridge")))
+
+
+@pytest.mark.opencl
+def test_the_bridge_guide_prototype_agrees_with_the_guided_solver(device):
+    """fpi_cl.studies.bridge_guide (numpy, its own random numbers) estimates the same n as
+    the kernel's diffusion-guided walk: two independent samplers of one discrete walk."""
+    from fpi_cl.studies.bridge_guide import bridge_walk
+    cfg = parse_solve_config(physical("integrate", 0.0, paths=100_000, **DIFFUSIVE, forward=GUIDED))
+    got = fpi_cl.solve(cfg, device)[0]
+    bc = boundary_conditions(cfg)[0]
+    w, _ = bridge_walk(cfg.segments, np.asarray(cfg.receiver.position) / bc.ds,
+                       cfg.medium.sigma_b * bc.ds, 40_000, seed=3)
+    scale = bc.ds ** -3 * math.exp(-cfg.medium.sigma_a * cfg.arclength)
+    value, se = w.mean() * scale, w.std() / math.sqrt(w.size) * scale
+    want, want_se = 10 ** got.log10, 10 ** got.log10 * got.rel_stderr
+    z = (value - want) / math.hypot(se, want_se)
+    assert abs(z) < 4, f"bridge {value:.4g} ± {se:.2g}, kernel {want:.4g} ± {want_se:.2g}, z = {z:.2f}"
+    assert w.sum() ** 2 / (w * w).sum() > 0.2 * w.size      # ESS/n = 0.51 here (the kernel: 0.12)
