@@ -198,9 +198,11 @@ class Forward(Strict):
     """Settings of `solver: forward` (docs/method.md §5.8). `guide: diffusion` draws the
     scatterings before the closing pair from a mixture of HG(g^k) (share `defensive`) and
     a vMF pulled toward the receiver by the diffusion approximation: for media where the
-    walk forgets its direction long before it arrives (μs'·S of tens); `none` draws them
-    from HG(g^k) itself, the physical walk."""
-    guide: Literal["none", "diffusion"] = "none"
+    walk forgets its direction long before it arrives (μs'·S of tens); `bridge` pulls
+    them by the Gaussian bridge of the walk's own remaining runs (ε = 0, direction
+    integrated; it keeps its ESS as M grows); `none` draws them from HG(g^k) itself, the
+    physical walk."""
+    guide: Literal["none", "diffusion", "bridge"] = "none"
     defensive: float = Field(0.1, gt=0.0, le=1.0, allow_inf_nan=False, strict=True)
 
 
@@ -329,6 +331,12 @@ class SolveConfig(Strict):
                              f"takes up to {MAX_FORWARD_SEGMENTS}")
         if self.forward is not None and self.solver != "forward":
             raise ValueError(f"forward: is for solver: forward (this config's is {self.solver})")
+        if self.forward is not None and self.forward.guide == "bridge" and (
+                self.medium.epsilon != 0.0 or not self.receiver.integrate
+                or self.placement != "joints"):
+            raise ValueError("forward.guide: bridge needs medium.epsilon: 0, receiver.direction: "
+                             "integrate and placement: joints (its runs are the walk's "
+                             "straight stretches between scatterings)")
         if self.placement == "trapezoid" and (self.solver != "forward" or self.medium.epsilon != 0.0):
             raise ValueError("placement: trapezoid is for weight: physical with solver: forward "
                              "and medium.epsilon: 0")

@@ -67,6 +67,7 @@ class ForwardCase:
     trapezoid: bool = False        # placement: trapezoid (half-strength end joints)
     guide_pull: float | None = None     # forward.guide: diffusion (solvers.forward.guide_pull); None: none
     guide_defensive: float = 0.1
+    bridge: bool = False           # forward.guide: bridge (ε = 0, direction integrated)
 
 
 
@@ -115,9 +116,16 @@ def turn(d, k, case: ForwardCase, u_c, u_phi):
 
 
 def guide_turn(d, gk, to_target, left, case: ForwardCase, u_c, u_phi, u_m):
-    """The guided direction of a scattering and log p_HG/q (the kernel's guide_turn)."""
+    """The guided direction of a scattering and log p_HG/q (the kernel's guide_turn): the
+    diffusion guide's tilt κ_t = guide_pull |D|/s."""
     dist = norm(to_target)
-    pull = case.guide_pull * dist / np.maximum(left, 1.0)
+    return guide_draw(d, gk, to_target, dist, case.guide_pull * dist / np.maximum(left, 1.0),
+                      case, u_c, u_phi, u_m)
+
+
+def guide_draw(d, gk, to_target, dist, pull, case: ForwardCase, u_c, u_phi, u_m):
+    """The mixture a HG(gk) about d + (1 − a) vMF(κ_g d + pull D̂), a = guide_defensive:
+    the draw and log p_HG/q at it."""
     kg = gk * (3.0 - gk * gk) / (1.0 - gk * gk)
     v = kg[:, None] * d + (pull / np.maximum(dist, 1e-300))[:, None] * to_target
     kv = norm(v)
@@ -188,6 +196,8 @@ def walk_joint(w: WalkState, mean: float, counts, dirs, a_index, b_index, case, 
 def forward_log_contribution(case: ForwardCase, paths, seed: int, stream: int = 0,
                              precision: str = "double"):
     """log of each path's contribution without the constant Δs^{−3} e^{−σ_a S}; −inf for 0."""
+    if case.bridge:
+        return bridge_log_contribution(case, paths, seed, stream, precision)
     paths = np.asarray(paths)
     n = paths.size
     m = case.segments
@@ -208,7 +218,6 @@ def forward_log_contribution(case: ForwardCase, paths, seed: int, stream: int = 
     # the closing pair's indices among the changes (1-based), and the pinned one
     a_index = changes - 1 if integrate else changes - 2
     b_index = a_index + 1
-    enough = a_index >= 1          # 2 changes (integrated) or 3 (ω_R fixed) at least
     # pass 2: the walk
     counts = DrawStream(paths, seed, stream, precision)
     dirs = DrawStream(paths, seed, stream + 1, precision)
@@ -238,20 +247,86 @@ def forward_log_contribution(case: ForwardCase, paths, seed: int, stream: int = 
     r = np.asarray(case.target, float) - known
     if not integrate:
         r = r - n_p[:, None] * np.asarray(case.omega_r, float)
-    length = norm(r)
-    nb_safe = np.maximum(n_b, 1.0)
-    na_safe = np.maximum(n_a, 1.0)
-    cos_a = (length * length + na_safe * na_safe - nb_safe * nb_safe) / (2.0 * na_safe * np.maximum(length, 1e-300))
-    feasible = enough & (n_a > 0) & (n_b > 0) & (np.abs(cos_a) < 1.0) & (length > 0)
-    cos_a = np.clip(cos_a, -1.0, 1.0)
-    axis = axis_of(r, length)
-    e1, e2 = frame_basis(axis)
-    a = cos_a[:, None] * axis + np.sqrt(1.0 - cos_a * cos_a)[:, None] * circle_dir(u_psi, e1, e2)
-    b = r - na_safe[:, None] * a
-    b = b / np.maximum(norm(b), 1e-300)[:, None]
-    lw = (LOG_2PI - np.log(na_safe * nb_safe * np.maximum(length, 1e-300))
-          + log_closing_factor(before_a, a, k_a, case) + log_closing_factor(a, b, k_b, case))
+    lw, feasible, b = closing_log_weight(r, n_a, n_b, a_index, before_a, k_a, k_b, u_psi, case)
     if not integrate:
         lw = lw + log_closing_factor(b, np.broadcast_to(case.omega_r, b.shape), k_p, case)
     lw = lw + w.log_guide
     return np.where(feasible, lw, -np.inf)
+
+
+def closing_log_weight(r, n_a, n_b, a_index, before_a, k_a, k_b, u_psi, case: ForwardCase):
+    """The kernel's closing_log_weight: (log weight, feasible, b) of the closing pair that
+    carries the span r."""
+    length = norm(r)
+    na, nb = np.maximum(n_a, 1.0), np.maximum(n_b, 1.0)
+    cos_a = (length * length + na * na - nb * nb) / (2.0 * na * np.maximum(length, 1e-300))
+    feasible = (a_index >= 1) & (n_a > 0) & (n_b > 0) & (np.abs(cos_a) < 1.0) & (length > 0)
+    cos_a = np.clip(cos_a, -1.0, 1.0)
+    axis = axis_of(r, length)
+    e1, e2 = frame_basis(axis)
+    a = cos_a[:, None] * axis + np.sqrt(1.0 - cos_a * cos_a)[:, None] * circle_dir(u_psi, e1, e2)
+    b = r - na[:, None] * a
+    b = b / np.maximum(norm(b), 1e-300)[:, None]
+    lw = (LOG_2PI - np.log(na * nb * np.maximum(length, 1e-300))
+          + log_closing_factor(before_a, a, k_a, case) + log_closing_factor(a, b, k_b, case))
+    return lw, feasible, b
+
+
+def bridge_log_contribution(case: ForwardCase, paths, seed: int, stream: int = 0,
+                            precision: str = "double"):
+    """`forward: {guide: bridge}` (the kernel's bridge_log_contribution): ε = 0, direction
+    integrated. Pass 1 counts the changes and Q = Σ n_c² over their runs; pass 2 draws each
+    run's direction when the run ends (with that joint's three uniforms) from the mixture
+    tilted by κ_t = n_c |D| / V_c, V_c = (Q − the runs so far)/3."""
+    paths = np.asarray(paths)
+    n = paths.size
+    m = case.segments
+    eps_real = 2.0 ** -53 if precision == "double" else 2.0 ** -24
+    target = np.asarray(case.target, float)
+    counts = DrawStream(paths, seed, stream, precision)
+    changes, q_total, last = np.zeros(n), np.zeros(n), np.zeros(n)
+    for j in range(1, m):
+        change = poisson_sample(case.mean, counts.next(), eps_real) > 0
+        run = j - last
+        q_total += np.where(change & (changes > 0), run * run, 0.0)
+        last = np.where(change, float(j), last)
+        changes += change
+    end_run = m - last
+    q_total += np.where(changes > 0, end_run * end_run, 0.0)
+    a_index, b_index = changes - 1.0, changes
+    counts = DrawStream(paths, seed, stream, precision)
+    dirs = DrawStream(paths, seed, stream + 1, precision)
+    d = np.broadcast_to(np.asarray(case.omega_s, float), (n, 3)).copy()
+    before_a, known = d.copy(), np.zeros((n, 3))
+    seen, prev, prev_k, done_sq, log_guide = (np.zeros(n) for _ in range(5))
+    k_a, k_b, n_a = np.zeros(n), np.zeros(n), np.zeros(n)
+    for j in range(1, m):
+        k = poisson_sample(case.mean, counts.next(), eps_real).astype(np.float64)
+        u_c, u_phi, u_m = dirs.next(), dirs.next(), dirs.next()
+        change = k > 0
+        run = j - prev
+        ends_source = change & (seen == 0)
+        ends_forward = change & (seen >= 1) & (seen < a_index)
+        to_go = target - known
+        dist = norm(to_go)
+        later = np.maximum(q_total - done_sq - run * run, 1e-9) * (1.0 / 3.0)
+        t, log_ratio = guide_draw(d, np.power(case.g, np.maximum(prev_k, 1.0)), to_go, dist,
+                                  run * dist / later, case, u_c, u_phi, u_m)
+        log_guide = log_guide + np.where(ends_forward, log_ratio, 0.0)
+        d = np.where(ends_forward[:, None], t, d)
+        known = known + np.where((ends_source | ends_forward)[:, None], run[:, None] * d, 0.0)
+        done_sq = done_sq + np.where(ends_forward, run * run, 0.0)
+        n_a = np.where(change & (seen == a_index), run, n_a)
+        seen_new = seen + change
+        at_a = change & (seen_new == a_index)
+        before_a = np.where(at_a[:, None], d, before_a)
+        k_a = np.where(at_a, k, k_a)
+        k_b = np.where(change & (seen_new == b_index), k, k_b)
+        prev = np.where(change, float(j), prev)
+        prev_k = np.where(change, k, prev_k)
+        seen = seen_new
+    n_b = m - prev
+    u_psi = dirs.next()
+    lw, feasible, _ = closing_log_weight(target - known, n_a, n_b, a_index, before_a, k_a, k_b,
+                                         u_psi, case)
+    return np.where(feasible, lw + log_guide, -np.inf)

@@ -29,6 +29,9 @@ def time_of_flight_ns(config: SolveConfig, arclength: float) -> Optional[float]:
     return None if n is None else n * arclength / LENGTH_UNITS[config.length_unit]
 
 
+GUIDE_CODES = {"none": 0, "diffusion": 1, "bridge": 2}      # FPI_PHYS_GUIDE (forward.cl)
+
+
 def guide_settings(config: SolveConfig) -> Forward:
     return config.forward if config.forward is not None else Forward()
 
@@ -64,7 +67,7 @@ class ForwardSolver(GenerationSolver):
                 "FPI_PHYS_CLOSURE": int(c.medium.epsilon > 0.0),
                 "FPI_PHYS_INTEGRATE": int(c.receiver.integrate),
                 "FPI_PHYS_TRAPEZOID": int(c.placement == "trapezoid"),
-                "FPI_PHYS_GUIDE": int(guide_settings(c).guide == "diffusion"), **ws.defines}
+                "FPI_PHYS_GUIDE": GUIDE_CODES[guide_settings(c).guide], **ws.defines}
 
     def condition_args(self, bc: BoundaryCondition, seed: int) -> dict:
         m = self.config.medium

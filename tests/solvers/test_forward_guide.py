@@ -102,6 +102,23 @@ def test_guided_kernel_equals_its_mirror(device, eps, direction, placement):
     assert got.valid_fraction == pytest.approx(np.mean(np.isfinite(lw)), abs=1e-12)
 
 
+@pytest.mark.opencl
+@pytest.mark.parametrize("g", [0.0, 0.5])
+def test_bridge_kernel_equals_its_mirror(device, g):
+    cfg = parse_solve_config(physical("integrate", 0.0, paths=4096, segments=20,
+                                      medium=dict(sigma_a=0.01, sigma_b=2.0, g=g, epsilon=0.0),
+                                      forward=dict(guide="bridge", defensive=0.2)))
+    got = fpi_cl.solve(cfg, device)[0]
+    bc = boundary_conditions(cfg)[0]
+    case = ForwardCase(20, np.asarray(RECEIVER) / bc.ds, np.array([1.0, 0, 0]), None, 2.0 * bc.ds, g,
+                       0.0, guide_defensive=0.2, bridge=True)
+    lw = forward_log_contribution(case, np.arange(4096), 7) - 3 * math.log(bc.ds) - 0.01 * ARCLENGTH
+    w = np.exp(lw)
+    assert got.log10 == pytest.approx(math.log10(w.mean()), abs=1e-9)
+    assert got.ess == pytest.approx(w.sum() ** 2 / (w * w).sum(), rel=1e-8)
+    assert got.valid_fraction == pytest.approx(np.mean(np.isfinite(lw)), abs=1e-12)
+
+
 DIFFUSIVE = dict(segments=40, arclength=14.0,
                  medium=dict(sigma_a=0.01, sigma_b=4.0, g=0.0, epsilon=0.0),
                  receiver=dict(position=[3.0, 1.5, 0.0], direction="integrate"))
@@ -123,11 +140,19 @@ def test_guided_solve_agrees_with_the_analog_walk_where_it_diffuses(device):
     z_plain = (10 ** plain.log10 - value) / math.hypot(se, 10 ** plain.log10 * plain.rel_stderr)
     assert abs(z_plain) < 4
     assert got.ess > 5000 and got.ess > 5 * plain.ess, (got.ess, plain.ess)   # 12 000 vs 540
+    bridge = fpi_cl.solve({**cfg, "forward": {"guide": "bridge"}}, device)[0]
+    b_value, b_se = 10 ** bridge.log10, 10 ** bridge.log10 * bridge.rel_stderr
+    z_bridge = (b_value - truth) / math.hypot(b_se, truth_se)
+    assert abs(z_bridge) < 4, f"bridge {b_value:.4g} ± {b_se:.2g}, analog {truth:.4g}, z = {z_bridge:.2f}"
+    assert bridge.ess > got.ess, (bridge.ess, got.ess)
 
 
 @pytest.mark.opencl
-def test_guided_forward_is_bit_identical_for_batch_and_work_group_sizes(device):
-    cfg = physical("integrate", 0.0, paths=50_000, precision="float", **DIFFUSIVE, forward=GUIDED)
+@pytest.mark.parametrize("guide, placement", [("diffusion", "joints"), ("bridge", "joints"),
+                                              ("diffusion", "trapezoid")])
+def test_guided_forward_is_bit_identical_for_batch_and_work_group_sizes(device, guide, placement):
+    cfg = physical("integrate", 0.0, paths=50_000, precision="float", **DIFFUSIVE,
+                   placement=placement, forward=dict(GUIDED, guide=guide))
     a = fpi_cl.solve(cfg, device)[0]
     b = fpi_cl.solve({**cfg, "batch_paths": 4096, "work_group_size": 8}, device)[0]
     assert (a.value, a.rel_stderr, a.ess) == (b.value, b.rel_stderr, b.ess)
@@ -139,7 +164,11 @@ def test_forward_block_refusals():
     with pytest.raises(UserError, match="forward.defensive"):
         parse_solve_config(physical("integrate", 0.0, forward=dict(guide="diffusion", defensive=0.0)))
     with pytest.raises(UserError, match="forward.guide"):
-        parse_solve_config(physical("integrate", 0.0, forward=dict(guide="bridge")))
+        parse_solve_config(physical("integrate", 0.0, forward=dict(guide="tunnel")))
+    for over in (dict(medium=dict(sigma_a=0.01, sigma_b=1.0, g=0.5, epsilon=0.3)),
+                 dict(receiver=dict(position=RECEIVER, direction=TILTED)), dict(placement="trapezoid")):
+        with pytest.raises(UserError, match="forward.guide: bridge needs medium.epsilon: 0"):
+            parse_solve_config({**physical("integrate", 0.0), **over, "forward": {"guide": "bridge"}})
 
 
 @pytest.mark.opencl

@@ -19,7 +19,10 @@
 //   FPI_PHYS_GUIDE      1 (`forward: {guide: diffusion}`): the scatterings before the
 //                          closing pair draw their direction from a mixture of HG(g^k)
 //                          (share `defensive`) and a vMF tilted toward the receiver by the
-//                          diffusion approximation's pull, and weigh p_HG / q (below).
+//                          diffusion approximation's pull, and weigh p_HG / q (below);
+//                       2 (`guide: bridge`, ε = 0, direction integrated): the same mixture,
+//                          tilted by the Gaussian bridge of the walk's own remaining runs
+//                          (bridge_log_contribution).
 // Draws (in joint order): stream `stream`, one uniform per joint (its count k, read twice: once to count
 // the changes, once on the walk); stream + 1, two per joint (cos θ, azimuth; three with
 // FPI_PHYS_GUIDE: then the mixture's choice), then ψ.
@@ -29,6 +32,8 @@
 #ifndef FPI_PHYS_GUIDE
 #define FPI_PHYS_GUIDE 0
 #endif
+#define GUIDE_DIFFUSION 1
+#define GUIDE_BRIDGE 2
 
 #include "real.clh"
 #include "frame.clh"
@@ -56,11 +61,25 @@ typedef struct {
 // guide_pull |D|/s. HG(g^k) is stood in for by the vMF of its mean cosine (Banerjee et
 // al.'s κ ≈ ḡ(3 − ḡ²)/(1 − ḡ²)), so the tilted law is vMF(κ_g d + κ_t D̂), a density the
 // kernel evaluates exactly; the HG share keeps p_HG/q ≤ 1/defensive.
+inline vec3 guide_draw(vec3 d, realv gk, vec3 to_target, realv dist, realv pull,
+                       const PhysicalParams *pp, realv u_c, realv u_phi, realv u_m,
+                       realv *log_ratio);
+
+// The diffusion guide's tilt: κ_t = guide_pull |D| / s.
 inline vec3 guide_turn(vec3 d, realv gk, vec3 to_target, realv left, const PhysicalParams *pp,
                        realv u_c, realv u_phi, realv u_m, realv *log_ratio)
 {
     realv dist = v3_length(to_target);
-    realv pull = pp->guide_pull * dist / fmax(left, R(1.0));
+    return guide_draw(d, gk, to_target, dist, pp->guide_pull * dist / fmax(left, R(1.0)), pp,
+                      u_c, u_phi, u_m, log_ratio);
+}
+
+// The mixture a HG(gk) about d + (1 − a) vMF(κ_g d + pull D̂), a = guide_defensive; returns
+// the draw and log p_HG/q at it.
+inline vec3 guide_draw(vec3 d, realv gk, vec3 to_target, realv dist, realv pull,
+                       const PhysicalParams *pp, realv u_c, realv u_phi, realv u_m,
+                       realv *log_ratio)
+{
     realv kg = gk * (R(3.0) - gk * gk) / (R(1.0) - gk * gk);
     vec3 v = v3_madd(v3_scale(kg, d), pull / fmax(dist, (realv)(REAL_TINY)), to_target);
     realv kv = v3_length(v);
@@ -130,7 +149,7 @@ inline void walk_joint(WalkState *w, real mean, DrawStream *counts, DrawStream *
     maskv change = is_change(k);
     realv seen_new = w->seen + (change ? (realv)(R(1.0)) : (realv)(R(0.0)));
     maskv forward = change && seen_new < a_index;
-#if FPI_PHYS_GUIDE
+#if FPI_PHYS_GUIDE == GUIDE_DIFFUSION
     realv u_m = draws_next(dirs), log_ratio;
     vec3 guided = guide_turn(w->d, pow((realv)(pp->g), fmax(k, R(1.0))), to_target, left, pp,
                              u_c, u_phi, u_m, &log_ratio);
@@ -147,6 +166,28 @@ inline void walk_joint(WalkState *w, real mean, DrawStream *counts, DrawStream *
     w->k_b = (change && seen_new == b_index) ? k : w->k_b;
     w->k_p = (change && seen_new == b_index + R(1.0)) ? k : w->k_p;
     w->seen = seen_new;
+}
+
+// The closing pair on its circle: log(2π/(n_a n_b |r|)) plus both closing factors, for the
+// span r the pair must carry; *feasible and the second direction *b_out for the caller.
+inline realv closing_log_weight(vec3 r, realv n_a, realv n_b, realv a_index, vec3 before_a,
+                                realv k_a, realv k_b, realv u_psi, const PhysicalParams *pp,
+                                const WeightParams *wp, maskv *feasible, vec3 *b_out)
+{
+    realv len = v3_length(r);
+    realv na = fmax(n_a, R(1.0)), nb = fmax(n_b, R(1.0)), lsafe = fmax(len, (realv)(REAL_TINY));
+    realv cos_a = (len * len + na * na - nb * nb) / (R(2.0) * na * lsafe);
+    *feasible = a_index >= R(1.0) && n_a > R(0.0) && n_b > R(0.0) && fabs(cos_a) < R(1.0)
+                && len > R(0.0);
+    cos_a = clamp(cos_a, R(-1.0), R(1.0));
+    vec3 axis = axis_of(r, len), e1, e2;
+    frame_basis(axis, &e1, &e2);
+    vec3 a = v3_madd(v3_scale(cos_a, axis), sqrt(R(1.0) - cos_a * cos_a), circle_dir(u_psi, e1, e2));
+    vec3 b = v3_sub(r, v3_scale(na, a));
+    b = v3_scale(R(1.0) / fmax(v3_length(b), (realv)(REAL_TINY)), b);
+    *b_out = b;
+    return LOG_TWO_PI_F - log(na * nb * lsafe)
+           + log_closing_factor(before_a, a, k_a, pp, wp) + log_closing_factor(a, b, k_b, pp, wp);
 }
 
 inline realv count_change(real mean, DrawStream *counts)
@@ -191,7 +232,7 @@ inline realv forward_log_contribution(ulong first, uint key_lo, uint key_hi, uin
     realv n_a = (realv)(R(0.0)), n_b = n_a, n_p = n_a;
 #if FPI_PHYS_TRAPEZOID
     walk_joint(&w, end_mean, &counts, &dirs, a_index, b_index, pp, target,
-               (realv)(R(FPI_SEGMENTS)));
+               (realv)((real)(FPI_SEGMENTS)));
 #endif
     for (int i = 0; i < FPI_SEGMENTS; ++i) {
         maskv known_run = w.seen < a_index;
@@ -215,27 +256,87 @@ inline realv forward_log_contribution(ulong first, uint key_lo, uint key_hi, uin
 #if !FPI_PHYS_INTEGRATE
     r = v3_sub(r, v3_scale(n_p, omega_r));
 #endif
-    realv len = v3_length(r);
-    realv na = fmax(n_a, R(1.0)), nb = fmax(n_b, R(1.0)), lsafe = fmax(len, (realv)(REAL_TINY));
-    realv cos_a = (len * len + na * na - nb * nb) / (R(2.0) * na * lsafe);
-    maskv feasible = a_index >= R(1.0) && n_a > R(0.0) && n_b > R(0.0) && fabs(cos_a) < R(1.0)
-                     && len > R(0.0);
-    cos_a = clamp(cos_a, R(-1.0), R(1.0));
-    vec3 axis = axis_of(r, len), e1, e2;
-    frame_basis(axis, &e1, &e2);
-    vec3 a = v3_madd(v3_scale(cos_a, axis), sqrt(R(1.0) - cos_a * cos_a), circle_dir(u_psi, e1, e2));
-    vec3 b = v3_sub(r, v3_scale(na, a));
-    b = v3_scale(R(1.0) / fmax(v3_length(b), (realv)(REAL_TINY)), b);
-    realv lw = LOG_TWO_PI_F - log(na * nb * lsafe)
-             + log_closing_factor(before_a, a, k_a, pp, wp) + log_closing_factor(a, b, k_b, pp, wp);
+    maskv feasible;
+    vec3 b;
+    realv lw = closing_log_weight(r, n_a, n_b, a_index, before_a, k_a, k_b, u_psi, pp, wp,
+                                  &feasible, &b);
 #if !FPI_PHYS_INTEGRATE
     lw += log_closing_factor(b, omega_r, k_p, pp, wp);
 #endif
-#if FPI_PHYS_GUIDE
+#if FPI_PHYS_GUIDE == GUIDE_DIFFUSION
     lw += w.log_guide;
 #endif
     return feasible ? lw : (realv)(-INFINITY);
 }
+
+#if FPI_PHYS_GUIDE == GUIDE_BRIDGE
+// The bridge guide (ε = 0, direction integrated; docs/method.md §5.8). The scatterings'
+// counts are drawn first (pass 1), so every run's length n_c is known before the walk; what
+// is left to go after run c, Σ_{c'>c} n_{c'} T_{c'}, has covariance V_c I, V_c = Σ_{c'>c}
+// n_{c'}²/3 (isotropic runs), and its Gaussian approximation tilts run c's direction by
+// κ_t = n_c |D| / V_c toward the span D still to go. A run's direction is drawn when the
+// run ends (at the next change, where n_c is known), with that joint's uniforms (three:
+// cos θ, azimuth, the mixture's choice); Q = Σ n_c² over all changes comes from pass 1.
+// The source's run keeps ω_S; the closing pair is the last two changes, as without a guide.
+inline realv bridge_log_contribution(ulong first, uint key_lo, uint key_hi, uint stream,
+                                     vec3 target, vec3 omega_s, const PhysicalParams *pp,
+                                     const WeightParams *wp)
+{
+    DrawStream counts, dirs;
+    draws_init(&counts, first, key_lo, key_hi, stream);
+    realv changes = (realv)(R(0.0)), q_total = changes, last = changes;
+    for (int j = 1; j < FPI_SEGMENTS; ++j) {
+        maskv change = is_change(poisson_sample(pp->mean, draws_next(&counts)));
+        realv run = (realv)((real)j) - last;
+        q_total += (change && changes > R(0.0)) ? run * run : (realv)(R(0.0));
+        last = change ? (realv)((real)j) : last;
+        changes += change ? (realv)(R(1.0)) : (realv)(R(0.0));
+    }
+    realv end_run = (realv)((real)(FPI_SEGMENTS)) - last;
+    q_total += changes > R(0.0) ? end_run * end_run : (realv)(R(0.0));
+    realv a_index = changes - R(1.0), b_index = changes;
+    draws_init(&counts, first, key_lo, key_hi, stream);
+    draws_init(&dirs, first, key_lo, key_hi, stream + 1u);
+    vec3 d = omega_s, before_a = omega_s, known = v3_zero();
+    realv seen = (realv)(R(0.0)), prev = seen, prev_k = seen, done_sq = seen, log_guide = seen;
+    realv k_a = seen, k_b = seen, n_a = seen;
+    for (int j = 1; j < FPI_SEGMENTS; ++j) {
+        realv k = poisson_sample(pp->mean, draws_next(&counts));
+        realv u_c = draws_next(&dirs), u_phi = draws_next(&dirs), u_m = draws_next(&dirs);
+        maskv change = is_change(k);
+        realv run = (realv)((real)j) - prev;
+        // the run ending here is change number `seen`'s (0: the source's)
+        maskv ends_source = change && seen == R(0.0);
+        maskv ends_forward = change && seen >= R(1.0) && seen < a_index;
+        vec3 to_go = v3_sub(target, known);
+        realv dist = v3_length(to_go);
+        realv later = fmax(q_total - done_sq - run * run, R(1e-9)) * R(0.3333333333333333);
+        realv log_ratio;
+        vec3 t = guide_draw(d, pow((realv)(pp->g), fmax(prev_k, R(1.0))), to_go, dist,
+                            run * dist / later, pp, u_c, u_phi, u_m, &log_ratio);
+        log_guide += ends_forward ? log_ratio : (realv)(R(0.0));
+        d = v3_select(ends_forward, t, d);
+        known = v3_add(known, v3_select(ends_source || ends_forward, v3_scale(run, d), v3_zero()));
+        done_sq += ends_forward ? run * run : (realv)(R(0.0));
+        n_a = (change && seen == a_index) ? run : n_a;
+        realv seen_new = seen + (change ? (realv)(R(1.0)) : (realv)(R(0.0)));
+        maskv at_a = change && seen_new == a_index;
+        before_a = v3_select(at_a, d, before_a);
+        k_a = at_a ? k : k_a;
+        k_b = (change && seen_new == b_index) ? k : k_b;
+        prev = change ? (realv)((real)j) : prev;
+        prev_k = change ? k : prev_k;
+        seen = seen_new;
+    }
+    realv n_b = (realv)((real)(FPI_SEGMENTS)) - prev;       // the last change is the pair's second
+    realv u_psi = draws_next(&dirs);
+    maskv feasible;
+    vec3 b;
+    realv lw = closing_log_weight(v3_sub(target, known), n_a, n_b, a_index, before_a, k_a, k_b,
+                                  u_psi, pp, wp, &feasible, &b);
+    return feasible ? lw + log_guide : (realv)(-INFINITY);
+}
+#endif
 
 // Work-item i handles the chunk of FPI_CHUNK consecutive paths [i C, (i + 1) C), as the
 // generation kernel does (generate_kernel.clh), so records merge the same way.
@@ -256,8 +357,13 @@ __kernel void forward(const ulong first_chunk, const ulong n_paths,
     for (int j = 0; j < FPI_CHUNK; j += FPI_LANES) {
         ulong first = chunk_start + (ulong)j;
         if (first < n_paths) {
+#if FPI_PHYS_GUIDE == GUIDE_BRIDGE
+            realv lw = bridge_log_contribution(first, key_lo, key_hi, stream, target, omega_s,
+                                               &pp, &wp);
+#else
             realv lw = forward_log_contribution(first, key_lo, key_hi, stream, target,
                                                 omega_s, omega_r, &pp, &wp);
+#endif
             record_add_lanes(&rec, lw, first, n_paths);
         }
     }
