@@ -1,25 +1,20 @@
-"""A numpy prototype for the forward solver's next guide (docs/physical.md §7): the walk's
-scatterings steered by the Gaussian bridge of its own remaining runs.
+"""The numpy prototype of the forward solver's bridge guide (`forward: {guide: bridge}`,
+docs/method.md §5.8, docs/physical.md §7), kept as a second, independent sampler of it
+(numpy's generator, not Philox; the runs drawn at their start rather than their end).
 
     python -m fpi_cl.studies.bridge_guide [--paths N] [--segments 258,1032] [--arclength 24,40]
 
 Case: configs/physical/tof_isotropic.yaml (g = 0, μs 5/mm, μa 0.01/mm, receiver (5, 5, 0)
 mm, ε = 0, direction integrated). With ε = 0 and g = 0 a walk is a chain of runs of n_c
 segments in isotropic directions T_c, and the scattering counts of every joint are drawn
-before the walk (as the kernel's pass 1 does), so every run's length is known when its
-direction is drawn. What is left to go after run c, Σ_{c' > c} n_{c'} T_{c'}, has mean 0
-and covariance V_c I with V_c = Σ_{c' > c} n_{c'}² / 3: approximated as Gaussian, the
-direction of run c given the end point is ∝ exp(n_c T_c·D / V_c), a vMF of concentration
-κ = n_c |D| / V_c about D̂ (D the span still to go, in segments). The prototype draws the
-runs before the closing pair from a·uniform + (1 − a)·vMF(κ), weighs uniform/q, and closes
-on the receiver as the kernel does. Against the shipped diffusion guide, which uses the
-expected run length and a diffusion coefficient instead of the walk's own runs, it keeps
-its effective sample size as M grows, because near the end V_c is exact and small.
-
-Not a kernel: computing V_c on a device needs the future runs, which pass 1 would have to
-keep (e.g. the last few change positions per lane). The kernel's shipped guides are
-measured beside it (`fpi_cl.solve`, same case) for comparison; this one uses numpy's
-generator, not Philox.
+before the walk, so every run's length is known when its direction is drawn. What is left
+to go after run c, Σ_{c' > c} n_{c'} T_{c'}, has mean 0 and covariance V_c I with V_c =
+Σ_{c' > c} n_{c'}² / 3: approximated as Gaussian, the direction of run c given the end
+point is ∝ exp(n_c T_c·D / V_c), a vMF of concentration κ = n_c |D| / V_c about D̂ (D the
+span still to go, in segments). The prototype draws the runs before the closing pair from
+a·uniform + (1 − a)·vMF(κ), weighs uniform/q, and closes on the receiver as the kernel
+does. It prints its estimate and ESS beside the kernel's `none` and `diffusion` guides on
+the same case (`fpi_cl.solve`).
 """
 from __future__ import annotations
 
