@@ -99,15 +99,19 @@ def poisson_sample(mean: float, u, eps_real: float):
     return k
 
 
-def turn(d, k, case: ForwardCase, u_c, u_phi):
-    """The direction after a joint with k scatterings: HG(g^k) for k ≥ 1, vMF(1/ε²) (or kept,
-    ε = 0) for k = 0."""
-    gk = np.power(case.g, np.maximum(k, 1).astype(np.float64))
+def hg_sample(d, gk, u_c, u_phi):
+    """An HG(gk) deviate about d (the kernel's hg_sample)."""
     c = hg_sample_cos(gk, u_c)
     s = np.sqrt(np.maximum(0.0, 1.0 - c * c))
     e1, e2 = frame_basis(d)
     hg = c[:, None] * d + s[:, None] * circle_dir(u_phi, e1, e2)
-    hg = hg / norm(hg)[:, None]
+    return hg / norm(hg)[:, None]
+
+
+def turn(d, k, case: ForwardCase, u_c, u_phi):
+    """The direction after a joint with k scatterings: HG(g^k) for k ≥ 1, vMF(1/ε²) (or kept,
+    ε = 0) for k = 0."""
+    hg = hg_sample(d, np.power(case.g, np.maximum(k, 1).astype(np.float64)), u_c, u_phi)
     if case.eps > 0.0:
         narrow = vmf_sample(d, np.full(d.shape[0], 1.0 / case.eps ** 2), u_c, u_phi)
     else:
@@ -131,12 +135,7 @@ def guide_draw(d, gk, to_target, dist, pull, case: ForwardCase, u_c, u_phi, u_m)
     kv = norm(v)
     mean = np.where((kv > 1e-12)[:, None], v / np.maximum(kv, 1e-300)[:, None], d)
     take_hg = u_m < case.guide_defensive
-    c = hg_sample_cos(gk, u_c)
-    s = np.sqrt(np.maximum(0.0, 1.0 - c * c))
-    e1, e2 = frame_basis(d)
-    hg = c[:, None] * d + s[:, None] * circle_dir(u_phi, e1, e2)
-    hg = hg / norm(hg)[:, None]
-    x = np.where(take_hg[:, None], hg, vmf_sample(mean, kv, u_c, u_phi))
+    x = np.where(take_hg[:, None], hg_sample(d, gk, u_c, u_phi), vmf_sample(mean, kv, u_c, u_phi))
     e = x - d
     log_p = log_hg(dot(e, e), gk)
     q = case.guide_defensive * np.exp(log_p) + (1.0 - case.guide_defensive) * vmf_pdf(x, mean, kv, vmf_norm(kv))
@@ -185,6 +184,13 @@ def walk_joint(w: WalkState, mean: float, counts, dirs, a_index, b_index, case, 
                        np.where(forward[:, None], turn(w.d, k, case, u_c, u_phi), w.d))
     else:
         w.d = np.where(forward[:, None], turn(w.d, k, case, u_c, u_phi), w.d)
+    note_change(w, change, k, a_index, b_index)
+
+
+def note_change(w: WalkState, change, k, a_index, b_index):
+    """Count a joint's direction change, and note the closing joints' counts and the
+    direction into the pair (the kernel's note_change)."""
+    seen_new = w.seen + change
     at_a = change & (seen_new == a_index)
     w.before_a = np.where(at_a[:, None], w.d, w.before_a)
     w.k_a = np.where(at_a, k, w.k_a)
@@ -296,37 +302,32 @@ def bridge_log_contribution(case: ForwardCase, paths, seed: int, stream: int = 0
     a_index, b_index = changes - 1.0, changes
     counts = DrawStream(paths, seed, stream, precision)
     dirs = DrawStream(paths, seed, stream + 1, precision)
-    d = np.broadcast_to(np.asarray(case.omega_s, float), (n, 3)).copy()
-    before_a, known = d.copy(), np.zeros((n, 3))
-    seen, prev, prev_k, done_sq, log_guide = (np.zeros(n) for _ in range(5))
-    k_a, k_b, n_a = np.zeros(n), np.zeros(n), np.zeros(n)
+    w = WalkState(np.broadcast_to(np.asarray(case.omega_s, float), (n, 3)).copy(), n)
+    known = np.zeros((n, 3))
+    prev, prev_k, done_sq, n_a = (np.zeros(n) for _ in range(4))
     for j in range(1, m):
-        k = poisson_sample(case.mean, counts.next(), eps_real).astype(np.float64)
+        k = poisson_sample(case.mean, counts.next(), eps_real)
         u_c, u_phi, u_m = dirs.next(), dirs.next(), dirs.next()
         change = k > 0
         run = j - prev
-        ends_source = change & (seen == 0)
-        ends_forward = change & (seen >= 1) & (seen < a_index)
+        # the run ending here is change number `seen`'s (0: the source's)
+        ends_source = change & (w.seen == 0)
+        ends_forward = change & (w.seen >= 1) & (w.seen < a_index)
         to_go = target - known
         dist = norm(to_go)
         later = np.maximum(q_total - done_sq - run * run, 1e-9) * (1.0 / 3.0)
-        t, log_ratio = guide_draw(d, np.power(case.g, np.maximum(prev_k, 1.0)), to_go, dist,
+        t, log_ratio = guide_draw(w.d, np.power(case.g, np.maximum(prev_k, 1.0)), to_go, dist,
                                   run * dist / later, case, u_c, u_phi, u_m)
-        log_guide = log_guide + np.where(ends_forward, log_ratio, 0.0)
-        d = np.where(ends_forward[:, None], t, d)
-        known = known + np.where((ends_source | ends_forward)[:, None], run[:, None] * d, 0.0)
+        w.log_guide = w.log_guide + np.where(ends_forward, log_ratio, 0.0)
+        w.d = np.where(ends_forward[:, None], t, w.d)
+        known = known + np.where((ends_source | ends_forward)[:, None], run[:, None] * w.d, 0.0)
         done_sq = done_sq + np.where(ends_forward, run * run, 0.0)
-        n_a = np.where(change & (seen == a_index), run, n_a)
-        seen_new = seen + change
-        at_a = change & (seen_new == a_index)
-        before_a = np.where(at_a[:, None], d, before_a)
-        k_a = np.where(at_a, k, k_a)
-        k_b = np.where(change & (seen_new == b_index), k, k_b)
+        n_a = np.where(change & (w.seen == a_index), run, n_a)
+        note_change(w, change, k, a_index, b_index)
         prev = np.where(change, float(j), prev)
         prev_k = np.where(change, k, prev_k)
-        seen = seen_new
     n_b = m - prev
     u_psi = dirs.next()
-    lw, feasible, _ = closing_log_weight(target - known, n_a, n_b, a_index, before_a, k_a, k_b,
+    lw, feasible, _ = closing_log_weight(target - known, n_a, n_b, a_index, w.before_a, w.k_a, w.k_b,
                                          u_psi, case)
-    return np.where(feasible, lw + log_guide, -np.inf)
+    return np.where(feasible, lw + w.log_guide, -np.inf)

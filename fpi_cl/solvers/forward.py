@@ -39,7 +39,7 @@ def guide_settings(config: SolveConfig) -> Forward:
 def guide_pull(mean: float, g: float) -> float:
     """The diffusion guide's tilt κ_t per unit |D|/s (docs/method.md §5.8): 3 μs'Δs ℓ / 2,
     μs'Δs = σ_b Δs (1 − g), ℓ = 1/(1 − e^{−σ_b Δs}) segments from one scattering joint to
-    the next. (fpi_cl/reference/forward.py mirrors it.)"""
+    the next. (The numpy mirror takes the value: ForwardCase.guide_pull.)"""
     return 1.5 * mean * (1.0 - g) / -math.expm1(-mean) if mean > 0.0 else 0.0
 
 

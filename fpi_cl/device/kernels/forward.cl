@@ -137,6 +137,29 @@ inline maskv is_change(realv k)
 #endif
 }
 
+// A walk leaving the source along omega_s, before any change.
+inline WalkState walk_start(vec3 omega_s)
+{
+    WalkState w;
+    w.d = omega_s;
+    w.before_a = omega_s;
+    w.seen = w.k_a = w.k_b = w.k_p = w.log_guide = (realv)(R(0.0));
+    return w;
+}
+
+// Count a joint's direction change, and note the closing joints' counts and the direction
+// into the pair.
+inline void note_change(WalkState *w, maskv change, realv k, realv a_index, realv b_index)
+{
+    realv seen_new = w->seen + (change ? (realv)(R(1.0)) : (realv)(R(0.0)));
+    maskv at_a = change && seen_new == a_index;
+    w->before_a = v3_select(at_a, w->d, w->before_a);
+    w->k_a = at_a ? k : w->k_a;
+    w->k_b = (change && seen_new == b_index) ? k : w->k_b;
+    w->k_p = (change && seen_new == b_index + R(1.0)) ? k : w->k_p;
+    w->seen = seen_new;
+}
+
 // One joint of pass 2 (Poisson mean `mean`): replay its count, draw its direction if it is
 // a change before the closing pair, note the closing joints' counts. `to_target` is
 // target − x at the joint and `left` the segments after it (for FPI_PHYS_GUIDE).
@@ -160,12 +183,7 @@ inline void walk_joint(WalkState *w, real mean, DrawStream *counts, DrawStream *
 #else
     w->d = v3_select(forward, forward_turn(w->d, k, pp, u_c, u_phi), w->d);
 #endif
-    maskv at_a = change && seen_new == a_index;
-    w->before_a = v3_select(at_a, w->d, w->before_a);
-    w->k_a = at_a ? k : w->k_a;
-    w->k_b = (change && seen_new == b_index) ? k : w->k_b;
-    w->k_p = (change && seen_new == b_index + R(1.0)) ? k : w->k_p;
-    w->seen = seen_new;
+    note_change(w, change, k, a_index, b_index);
 }
 
 // The closing pair on its circle: log(2π/(n_a n_b |r|)) plus both closing factors, for the
@@ -224,10 +242,7 @@ inline realv forward_log_contribution(ulong first, uint key_lo, uint key_hi, uin
     // pass 2: the walk, replaying the counts
     draws_init(&counts, first, key_lo, key_hi, stream);
     draws_init(&dirs, first, key_lo, key_hi, stream + 1u);
-    WalkState w;
-    w.d = omega_s;
-    w.before_a = omega_s;
-    w.seen = w.k_a = w.k_b = w.k_p = w.log_guide = (realv)(R(0.0));
+    WalkState w = walk_start(omega_s);
     vec3 known = v3_zero();
     realv n_a = (realv)(R(0.0)), n_b = n_a, n_p = n_a;
 #if FPI_PHYS_TRAPEZOID
@@ -297,44 +312,39 @@ inline realv bridge_log_contribution(ulong first, uint key_lo, uint key_hi, uint
     realv a_index = changes - R(1.0), b_index = changes;
     draws_init(&counts, first, key_lo, key_hi, stream);
     draws_init(&dirs, first, key_lo, key_hi, stream + 1u);
-    vec3 d = omega_s, before_a = omega_s, known = v3_zero();
-    realv seen = (realv)(R(0.0)), prev = seen, prev_k = seen, done_sq = seen, log_guide = seen;
-    realv k_a = seen, k_b = seen, n_a = seen;
+    WalkState w = walk_start(omega_s);
+    vec3 known = v3_zero();
+    realv prev = w.seen, prev_k = w.seen, done_sq = w.seen, n_a = w.seen;
     for (int j = 1; j < FPI_SEGMENTS; ++j) {
         realv k = poisson_sample(pp->mean, draws_next(&counts));
         realv u_c = draws_next(&dirs), u_phi = draws_next(&dirs), u_m = draws_next(&dirs);
         maskv change = is_change(k);
         realv run = (realv)((real)j) - prev;
         // the run ending here is change number `seen`'s (0: the source's)
-        maskv ends_source = change && seen == R(0.0);
-        maskv ends_forward = change && seen >= R(1.0) && seen < a_index;
+        maskv ends_source = change && w.seen == R(0.0);
+        maskv ends_forward = change && w.seen >= R(1.0) && w.seen < a_index;
         vec3 to_go = v3_sub(target, known);
         realv dist = v3_length(to_go);
         realv later = fmax(q_total - done_sq - run * run, R(1e-9)) * R(0.3333333333333333);
         realv log_ratio;
-        vec3 t = guide_draw(d, pow((realv)(pp->g), fmax(prev_k, R(1.0))), to_go, dist,
+        vec3 t = guide_draw(w.d, pow((realv)(pp->g), fmax(prev_k, R(1.0))), to_go, dist,
                             run * dist / later, pp, u_c, u_phi, u_m, &log_ratio);
-        log_guide += ends_forward ? log_ratio : (realv)(R(0.0));
-        d = v3_select(ends_forward, t, d);
-        known = v3_add(known, v3_select(ends_source || ends_forward, v3_scale(run, d), v3_zero()));
+        w.log_guide += ends_forward ? log_ratio : (realv)(R(0.0));
+        w.d = v3_select(ends_forward, t, w.d);
+        known = v3_add(known, v3_select(ends_source || ends_forward, v3_scale(run, w.d), v3_zero()));
         done_sq += ends_forward ? run * run : (realv)(R(0.0));
-        n_a = (change && seen == a_index) ? run : n_a;
-        realv seen_new = seen + (change ? (realv)(R(1.0)) : (realv)(R(0.0)));
-        maskv at_a = change && seen_new == a_index;
-        before_a = v3_select(at_a, d, before_a);
-        k_a = at_a ? k : k_a;
-        k_b = (change && seen_new == b_index) ? k : k_b;
+        n_a = (change && w.seen == a_index) ? run : n_a;
+        note_change(&w, change, k, a_index, b_index);
         prev = change ? (realv)((real)j) : prev;
         prev_k = change ? k : prev_k;
-        seen = seen_new;
     }
     realv n_b = (realv)((real)(FPI_SEGMENTS)) - prev;       // the last change is the pair's second
     realv u_psi = draws_next(&dirs);
     maskv feasible;
     vec3 b;
-    realv lw = closing_log_weight(v3_sub(target, known), n_a, n_b, a_index, before_a, k_a, k_b,
-                                  u_psi, pp, wp, &feasible, &b);
-    return feasible ? lw + log_guide : (realv)(-INFINITY);
+    realv lw = closing_log_weight(v3_sub(target, known), n_a, n_b, a_index, w.before_a, w.k_a,
+                                  w.k_b, u_psi, pp, wp, &feasible, &b);
+    return feasible ? lw + w.log_guide : (realv)(-INFINITY);
 }
 #endif
 
