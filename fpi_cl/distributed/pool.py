@@ -199,3 +199,18 @@ def open_pool(device_spec=None, scheduler: Optional[str] = None):
     if is_device_list(device_spec):
         return DevicePool(open_devices(device_spec))
     return None
+
+
+def open_device_or_pool(device=None, scheduler: Optional[str] = None):
+    """(device, pool) for the Python API (fpi_cl.solve, fpi_cl.render): a Device of this
+    process is used as given (with a scheduler it is refused: each worker opens its own);
+    a --device spec naming several devices, or a scheduler, opens a pool, returned as both;
+    any other spec opens its one device, and pool is None."""
+    from fpi_cl.device.opencl import Device, open_device
+    if isinstance(device, Device):
+        if scheduler is not None:
+            raise UserError("scheduler: each worker opens its own device; give device as a spec "
+                            "(e.g. '0' or 'cpu'), not a Device of this process")
+        return device, None
+    pool = open_pool(device, scheduler)
+    return (pool, pool) if pool is not None else (open_device(device), None)

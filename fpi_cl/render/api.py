@@ -13,7 +13,7 @@ from typing import Optional
 
 import numpy as np
 
-from fpi_cl.errors import Interrupted, UserError
+from fpi_cl.errors import Interrupted
 from fpi_cl.render.renderer import Renderer, RenderResult, prepare_scene, render_scene
 from fpi_cl.solvers.result import ProgressHook, split_log10
 
@@ -69,19 +69,12 @@ def render(config, device=None, out=None, progress=None, paths_per_pixel: Option
     time_limit: seconds; the render stops after the pass that would end past it.
     Ctrl-C after the first pass returns the passes done (statistics["interrupted"]);
     before it, raises Interrupted([])."""
-    from fpi_cl.device.opencl import Device, open_device
+    from fpi_cl.distributed.pool import open_device_or_pool
     from fpi_cl.io.provenance import RunClock, provenance
     clock = RunClock()
     scene = prepare_scene(config, paths_per_pixel, seed, settings)
     cols, rows = scene.config.receiver.pixels
-    if scheduler is not None and isinstance(device, Device):
-        raise UserError("scheduler: each worker opens its own device; give device as a spec "
-                        "(e.g. '0' or 'cpu'), not a Device of this process")
-    pool = None
-    if not isinstance(device, Device):
-        from fpi_cl.distributed import open_pool
-        pool = open_pool(device, scheduler)       # None: one device
-    dev = device if isinstance(device, Device) else pool if pool is not None else open_device(device)
+    dev, pool = open_device_or_pool(device, scheduler)       # pool None: one device
     if out is not None:
         from fpi_cl.io.output import prepare_out_dir
         out = prepare_out_dir(out)

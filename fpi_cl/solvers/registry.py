@@ -55,22 +55,16 @@ def solve(config, device=None, paths: Optional[int] = None, seed: Optional[int] 
     total) in paths, or a one-argument hook called with each increment (the CLI's bar).
     Raises Interrupted on Ctrl-C with the finished conditions' results (a SolveResults
     too)."""
-    from fpi_cl.device.opencl import Device, open_device
+    from fpi_cl.distributed.pool import open_device_or_pool
     from fpi_cl.io.provenance import RunClock, provenance
     clock = RunClock()
     cfg = as_config(config)
     updates = {k: v for k, v in (("paths", paths), ("seed", seed)) if v is not None}
     if updates:
         cfg = parse_solve_config({**cfg.model_dump(exclude_none=True), **updates})
-    if scheduler is not None and isinstance(device, Device):
-        raise UserError("scheduler: each worker opens its own device; give device as a spec "
-                        "(e.g. '0' or 'cpu'), not a Device of this process")
-    if not isinstance(device, Device):
-        from fpi_cl.distributed import open_pool
-        pool = open_pool(device, scheduler)
-        if pool is not None:
-            return _split_solve(cfg, pool, progress, clock)
-    dev = device if isinstance(device, Device) else open_device(device)
+    dev, pool = open_device_or_pool(device, scheduler)
+    if pool is not None:
+        return _split_solve(cfg, pool, progress, clock)
     bcs = boundary_conditions(cfg)
     check_weight_range(cfg, bcs)
     hook = ProgressHook(progress, len(bcs) * cfg.paths,
