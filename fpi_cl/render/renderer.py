@@ -440,38 +440,29 @@ def weight_plan(config: RenderConfig, media: Media, plane: ImagePlane) -> Weight
     s_bound = arclength_bound(config.emitter.position, corners, config.segments)
     ds_max = config.arclength.max_factor * s_bound / config.segments
     sigma_b = media.sigma_b_max()
-    if config.weight == "physical":
-        return physical_weight_plan(config, sigma_b, ds_max)
-    norm = phase_norm(m.mu)
+    physical = config.weight == "physical"
+    norm = 1.0 if physical else phase_norm(m.mu)
+    ceiling = PHYSICAL_LAMBDA_CEILING if physical else LAMBDA_CEILING
     lam_max = sigma_b * ds_max * norm
-    if lam_max > LAMBDA_CEILING:
+    if not lam_max <= ceiling:
         where = "medium" if sigma_b <= m.sigma_b else "objects"
-        raise UserError(f"segments: {config.segments} are too few for this scene: λ = σ_b Δs N_p "
-                        f"reaches {lam_max:.3g} > {LAMBDA_CEILING:g} (σ_b up to {sigma_b:.3g} from "
+        what, per = ("σ_b Δs", " scatterings per segment") if physical else ("λ = σ_b Δs N_p", "")
+        raise UserError(f"segments: {config.segments} are too few for this scene: {what} reaches "
+                        f"{lam_max:.3g} > {ceiling:g}{per} (σ_b up to {sigma_b:.3g} from "
                         f"{where}; Δs up to {ds_max:.3g} from the receiver's extent and "
                         f"arclength.max_factor {config.arclength.max_factor:g}): use more segments")
+    if physical:
+        fit = build_physical_media_fit(m.g, m.epsilon, lam_max)
+        if fit.table.max_error > WEIGHT_ERROR_LIMIT:
+            raise UserError(f"medium.g: {m.g:g} is too strongly peaked for the render's physical "
+                            f"weight table (log K error {fit.table.max_error:.2g} > "
+                            f"{WEIGHT_ERROR_LIMIT:g})")
+        return WeightPlan(fit, lam_max, ds_max, norm)
     try:
         fit = fit_joint_weights(m.mu, m.epsilon, lambda_max=lam_max)
     except ValueError as err:
         raise UserError(f"medium: {err}") from None
     return WeightPlan(fit, lam_max, ds_max, norm)
-
-
-def physical_weight_plan(config: RenderConfig, sigma_b: float, ds_max: float) -> WeightPlan:
-    m = config.medium
-    lam_max = sigma_b * ds_max
-    if not lam_max <= PHYSICAL_LAMBDA_CEILING:
-        where = "medium" if sigma_b <= m.sigma_b else "objects"
-        raise UserError(f"segments: {config.segments} are too few for this scene: σ_b Δs reaches "
-                        f"{lam_max:.3g} > {PHYSICAL_LAMBDA_CEILING:g} scatterings per segment (σ_b up "
-                        f"to {sigma_b:.3g} from {where}; Δs up to {ds_max:.3g} from the receiver's "
-                        f"extent and arclength.max_factor {config.arclength.max_factor:g}): use more "
-                        "segments")
-    fit = build_physical_media_fit(m.g, m.epsilon, lam_max)
-    if fit.table.max_error > WEIGHT_ERROR_LIMIT:
-        raise UserError(f"medium.g: {m.g:g} is too strongly peaked for the render's physical weight "
-                        f"table (log K error {fit.table.max_error:.2g} > {WEIGHT_ERROR_LIMIT:g})")
-    return WeightPlan(fit, lam_max, ds_max, 1.0)
 
 
 def check_device_memory(media: Media, device, real) -> dict:
