@@ -30,7 +30,7 @@ MAX_WORK_GROUP = 1 << 12
 MAX_SEGMENTS = 258
 # The forward solver (weight: physical) draws the photon walk itself, not from the
 # generator, so only its cost bounds M; a diffusive tail needs M in the thousands
-# (docs/physical.md §6).
+# (docs/physical.md §7).
 MAX_FORWARD_SEGMENTS = 4096
 SEGMENTS_LIMIT_REASON = ("beyond it the path generator's weights degenerate (with W = 1 at "
                          "M = 600 its answer is 5 decades low; docs/method.md §2.7)")
