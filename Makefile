@@ -27,12 +27,14 @@ $(STAMP): setup.cfg pyproject.toml constraints.txt
 	$(PY) -m pip install -q --disable-pip-version-check -c $(VENV)/constraints.txt -e '.[test,plots,dask,mcx,xarray,progress]'
 	@touch $(STAMP)
 
+# Tests run in one worker process per CPU (pytest-xdist): kernel builds and host work are
+# single-threaded, so two workers on two cores halve the wall time.
 test: setup
-	$(PY) -m pytest -q -m "not study"
+	$(PY) -m pytest -q -n auto -m "not study"
 
 # Everything, the verification studies included (about two minutes more).
 test-all: setup
-	$(PY) -m pytest -q
+	$(PY) -m pytest -q -n auto
 
 # The package as a user installs it: a wheel (not editable) in a fresh venv with system
 # site packages, `fpi-cl solve` and `fpi-cl render` run from an empty folder, so the kernels

@@ -40,7 +40,9 @@ def check_record(record, config_file, seed, before, after):
     assert record["device"] == _device_record()
     started = datetime.datetime.fromisoformat(record["started_utc"])
     assert started.utcoffset() == datetime.timedelta(0)
-    assert before <= started <= after
+    # the record keeps milliseconds: a start within the same millisecond as `before` reads
+    # up to 1 ms earlier than it
+    assert before.replace(microsecond=before.microsecond // 1000 * 1000) <= started <= after
     assert 0 < record["wall_seconds"] <= (after - before).total_seconds()
 
 
