@@ -17,7 +17,10 @@ def crosscheck():
 @click.argument("config", metavar="CONFIG")
 @device_option
 @click.option("--segments", "segments", callback=segment_list, default="66,130,258", show_default=True,
-              help="Comma-separated M for fpi-cl's forward solver (extrapolated in 1/M).")
+              help="Comma-separated M for fpi-cl's forward solver (extrapolated to M → ∞ from the two largest).")
+@click.option("--order", type=click.Choice(["auto", "1", "2"]), default="auto", show_default=True,
+              help="Order in 1/M of the extrapolation: auto is 2 for placement: trapezoid and for "
+                   "g = 0, ε = 0 (no first-order error), else 1.")
 @click.option("--paths", type=Count(1, MAX_PATHS), help="fpi-cl paths per arclength (overrides the config).")
 @click.option("--photons", type=Count(2, 10 ** 12), default="1e6", show_default=True,
               help="MCX-CL photons, over all its runs.")
@@ -29,7 +32,7 @@ def crosscheck():
 @out_dir_option("crosscheck", "Folder for crosscheck.md, crosscheck.json and crosscheck.png.")
 @set_option
 @click.pass_context
-def mcx(ctx, config, device_spec, segments, paths, photons, repeats, voxel, seed, out_dir, settings):
+def mcx(ctx, config, device_spec, segments, order, paths, photons, repeats, voxel, seed, out_dir, settings):
     """Compare n(x_R, S) of the physical CONFIG (receiver.direction: integrate) with
     MCX-CL's time-resolved fluence on the same case (the optional extra .[mcx])."""
     import json
@@ -48,7 +51,7 @@ def mcx(ctx, config, device_spec, segments, paths, photons, repeats, voxel, seed
     try:
         click.echo(f"running MCX-CL ({photons:,} photons in {repeats} runs)", err=True)
         result = run_crosscheck(cfg, open_device(device_spec), segments, paths, photons, repeats,
-                                voxel, seed, progress)
+                                voxel, seed, progress, None if order == "auto" else int(order))
     except (Interrupted, KeyboardInterrupt):
         progress.close()
         click.echo("interrupted: nothing written (the comparison needs every run)", err=True)

@@ -3,9 +3,10 @@
 The config is a `weight: physical` solve with `receiver.direction: integrate` in a
 homogeneous medium (MCX's cube is made large enough to be infinite for it). Its
 arclengths are the centres of equal time gates. fpi-cl's forward solver gives n(x_R, S)
-at M = 66, 130, 258 (or the segments asked for) and their Richardson extrapolation in
-1/M (the placement of scatterings at the joints is a first-order error in Δs,
-docs/physical.md); MCX-CL gives n over the voxel that holds x_R, read one booking delay
+at M = 66, 130, 258 (or the segments asked for) and their Richardson extrapolation from
+the two largest M in 1/M^p: p = 1 where the placement of scatterings at the joints is a
+first-order error in Δs, p = 2 with `placement: trapezoid` and with isotropic scattering
+(discretisation_order, docs/physical.md §1, §7); MCX-CL gives n over the voxel that holds x_R, read one booking delay
 later (its gate at S holds the photons of S − δ, δ = 0.455 voxel as measured in
 docs/physical.md; the run's own estimate from its gates' spread is reported beside it),
 with the spread of independent runs as its error.
@@ -88,16 +89,25 @@ class Row:
         return rel, err
 
 
-def richardson(values: dict) -> tuple:
-    """n extrapolated to Δs → 0 from the two largest M, assuming an error ∝ 1/M."""
+def discretisation_order(config: SolveConfig) -> int:
+    """The order in 1/M of the discrete walk's error (docs/physical.md §1, §7): 2 with
+    `placement: trapezoid`, and with isotropic scattering (g = 0, ε = 0), where lumping a
+    segment's scatterings at a joint changes the diffusion coefficient by 1 + (μs Δs)²/12
+    and has no first-order term; 1 otherwise."""
+    m = config.medium
+    if config.placement == "trapezoid" or (m.g == 0.0 and m.epsilon == 0.0):
+        return 2
+    return 1
+
+
+def richardson(values: dict, order: int = 1) -> tuple:
+    """n extrapolated to Δs → 0 from the two largest M, assuming an error ∝ 1/M^order."""
+    from fpi_cl.crosscheck.analog import richardson as through_points
     ms = sorted(m for m, (v, _) in values.items() if v > 0)
     if len(ms) < 2:
         return math.nan, math.nan
-    m1, m2 = ms[-2], ms[-1]
-    (v1, e1), (v2, e2) = values[m1], values[m2]
-    value = (m2 * v2 - m1 * v1) / (m2 - m1)
-    err = math.hypot(m2 * e2, m1 * e1) / (m2 - m1)
-    return value, err
+    pair = ms[-2:]
+    return through_points([values[m][0] for m in pair], [values[m][1] for m in pair], pair, order)
 
 
 def interpolate_log(centres, values, at):
@@ -127,13 +137,16 @@ def run_mcx_isolated(*args, **kwargs):
 
 def run_crosscheck(config: SolveConfig, device=None, segments=DEFAULT_SEGMENTS,
                    paths: Optional[int] = None, photons: int = 10 ** 6, repeats: int = 4,
-                   voxel: float = 1.0, seed: Optional[int] = None, progress=None) -> dict:
-    """Both codes on the config's case; returns rows and what was run."""
+                   voxel: float = 1.0, seed: Optional[int] = None, progress=None,
+                   order: Optional[int] = None) -> dict:
+    """Both codes on the config's case; returns rows and what was run. `order` is the
+    extrapolation's order in 1/M (None: discretisation_order of the config)."""
     from fpi_cl.crosscheck.analog import Medium as McxMedium, Region
     from fpi_cl.crosscheck.mcx import load_pmcxcl
     from fpi_cl.config.solve import LENGTH_UNITS
     from fpi_cl.solvers.registry import solve
     check_case(config)
+    order = discretisation_order(config) if order is None else int(order)
     import importlib.util
     if importlib.util.find_spec("pmcxcl") is None:
         load_pmcxcl()                     # its one-line error, before any work
@@ -183,7 +196,7 @@ def run_crosscheck(config: SolveConfig, device=None, segments=DEFAULT_SEGMENTS,
         t_ns = medium.refractive_index * float(s) / LENGTH_UNITS[config.length_unit]
         rows.append(Row(float(s), t_ns, float(mcx_value[i]),
                         float(mcx_err[i]), delay,
-                        values, richardson(values), {mm: ess[mm][float(s)] for mm in ess}))
+                        values, richardson(values, order), {mm: ess[mm][float(s)] for mm in ess}))
     warnings = []
     ratio = mcx.totals / mcx.expected_totals
     if np.any(np.abs(ratio - 1.0) > 0.01):
@@ -199,7 +212,7 @@ def run_crosscheck(config: SolveConfig, device=None, segments=DEFAULT_SEGMENTS,
             "mcx_totals_ratio": (mcx.totals / mcx.expected_totals).tolist(),
             "mcx_delay_from_spread": measured_delay.tolist(),
             "mcx_gates": mcx.path_lengths.tolist(), "mcx_raw": mcx.value[0].tolist(),
-            "segments": [int(c) for c in segments]}
+            "segments": [int(c) for c in segments], "order": order}
 
 
 def _pct(rel, err) -> str:
@@ -210,8 +223,9 @@ def _pct(rel, err) -> str:
 
 def format_markdown(out: dict) -> str:
     ms = out["segments"]
-    head = ["S (mm)", "t (ns)", "MCX-CL n (1/mm³)"] + [f"M = {m}" for m in ms] + ["M → ∞"]
-    head += [f"M = {m} vs MCX" for m in ms] + ["M → ∞ vs MCX"]
+    limit = "M → ∞ (1/M)" if out.get("order", 1) == 1 else f"M → ∞ (1/M^{out['order']})"
+    head = ["S (mm)", "t (ns)", "MCX-CL n (1/mm³)"] + [f"M = {m}" for m in ms] + [limit]
+    head += [f"M = {m} vs MCX" for m in ms] + [f"{limit} vs MCX"]
     lines = ["| " + " | ".join(head) + " |", "|" + "---|" * len(head)]
     for r in out["rows"]:
         cells = [f"{r.arclength:g}", f"{r.time_ns:.4g}", f"{r.mcx:.4g} ± {r.mcx_stderr:.2g}"]

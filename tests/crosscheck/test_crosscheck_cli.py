@@ -41,6 +41,30 @@ def test_richardson_removes_a_first_order_error():
     assert err == pytest.approx(math.hypot(258 * 0.01, 130 * 0.01) / 128)
 
 
+def test_richardson_of_order_two_removes_a_second_order_error_and_order_one_does_not():
+    exact, c = 2.0, 500.0
+    values = {m: (exact + c / m ** 2, 0.01) for m in (258, 516, 1032)}
+    value, err = compare.richardson(values, 2)
+    assert value == pytest.approx(exact, rel=1e-12)
+    assert err == pytest.approx(math.hypot(1032 ** 2 * 0.01, 516 ** 2 * 0.01) / (1032 ** 2 - 516 ** 2))
+    assert abs(compare.richardson(values, 1)[0] - exact) > 0.5 * c / 1032 ** 2
+
+
+@pytest.mark.parametrize("changes, order", [({}, 1), ({"placement": "trapezoid"}, 2),
+                                            ({"medium": {"g": 0.0}}, 2),
+                                            ({"medium": {"g": 0.0, "epsilon": 0.05}}, 1)])
+def test_the_extrapolation_order_follows_the_discretisation(changes, order):
+    from fpi_cl.config.solve import parse_solve_config
+    raw = {"weight": "physical", "solver": "forward", "segments": 130, "length_unit": "mm",
+           "medium": {"sigma_a": 0.01, "sigma_b": 1.0, "g": 0.9, "epsilon": 0.0},
+           "source": {"position": [0, 0, 0], "direction": [1, 0, 0]},
+           "receiver": {"position": [5, 5, 0], "direction": "integrate"},
+           "arclength": 20, "paths": 1000}
+    for key, value in changes.items():
+        raw[key] = {**raw[key], **value} if isinstance(value, dict) else value
+    assert compare.discretisation_order(parse_solve_config(raw)) == order
+
+
 @pytest.mark.opencl
 def test_crosscheck_mcx_runs_a_tiny_case(tmp_path):
     # not imported here: MCX-CL in a process that runs PoCL breaks both (the command runs it
@@ -57,6 +81,7 @@ def test_crosscheck_mcx_runs_a_tiny_case(tmp_path):
     # MCX's gates conserve the photons e^(−μa S) leaves (the conversion to n is right)
     assert all(abs(x - 1) < 0.01 for x in data["mcx_totals_ratio"])
     assert not data["warnings"]
+    assert data["order"] == 1 and "M → ∞ (1/M)" in (out / "crosscheck.md").read_text()  # g 0.5
     for row in data["rows"]:
         # fpi-cl's walk at M = 40 is the discrete model, ≲ 10 % from the RTE here
         # (σ_b Δs = 0.35 per joint): a gross error in either code (a unit, a factor 4π,
