@@ -118,8 +118,17 @@ class Endpoint(Strict):
 
 class Receiver(Endpoint):
     """The receiver: a direction, or `direction: integrate` (solver: forward) for the
-    angle-integrated n(x_R, S) = ∫ G dω."""
+    angle-integrated n(x_R, S) = ∫ G dω; `voxel: SIDE` averages that n over the
+    axis-aligned cube of side SIDE about `position` (as a voxel of MCX-CL's grid reads it)."""
     direction: object
+    voxel: Optional[StrictFloat] = None
+
+    @field_validator("voxel")
+    @classmethod
+    def _side(cls, v):
+        if v is not None and not (math.isfinite(v) and v > 0):
+            raise ValueError(f"must be a positive cube side (got {v})")
+        return v
 
     @field_validator("direction", mode="before")
     @classmethod
@@ -340,6 +349,9 @@ class SolveConfig(Strict):
         if self.placement == "trapezoid" and (self.solver != "forward" or self.medium.epsilon != 0.0):
             raise ValueError("placement: trapezoid is for weight: physical with solver: forward "
                              "and medium.epsilon: 0")
+        if self.receiver.voxel is not None and not (self.receiver.integrate and self.solver == "forward"):
+            raise ValueError("receiver.voxel: averages n(x_R, S) over a cube, which needs "
+                             "solver: forward and receiver.direction: integrate")
         if self.receiver.integrate:
             if self.solver != "forward":
                 raise ValueError("receiver.direction: integrate needs solver: forward")

@@ -6,8 +6,9 @@ arclengths are the centres of equal time gates. fpi-cl's forward solver gives n(
 at M = 66, 130, 258 (or the segments asked for) and their Richardson extrapolation from
 the two largest M in 1/M^p: p = 1 where the placement of scatterings at the joints is a
 first-order error in Δs, p = 2 with `placement: trapezoid` and with isotropic scattering
-(discretisation_order, docs/physical.md §1, §7); MCX-CL gives n over the voxel that holds x_R, read one booking delay
-later (its gate at S holds the photons of S − δ, δ = 0.455 voxel as measured in
+(discretisation_order, docs/physical.md §1, §7), averaged over MCX-CL's voxel
+(receiver.voxel) where that voxel is a cube of the config's axes. MCX-CL gives n over the
+voxel that holds x_R, read one booking delay later (its gate at S holds the photons of S − δ, δ = 0.455 voxel as measured in
 docs/physical.md; the run's own estimate from its gates' spread is reported beside it),
 with the spread of independent runs as its error.
 """
@@ -138,9 +139,12 @@ def run_mcx_isolated(*args, **kwargs):
 def run_crosscheck(config: SolveConfig, device=None, segments=DEFAULT_SEGMENTS,
                    paths: Optional[int] = None, photons: int = 10 ** 6, repeats: int = 4,
                    voxel: float = 1.0, seed: Optional[int] = None, progress=None,
-                   order: Optional[int] = None) -> dict:
+                   order: Optional[int] = None, fpi_receiver: str = "auto") -> dict:
     """Both codes on the config's case; returns rows and what was run. `order` is the
-    extrapolation's order in 1/M (None: discretisation_order of the config)."""
+    extrapolation's order in 1/M (None: discretisation_order of the config). fpi_receiver:
+    `voxel` averages fpi-cl's n over MCX-CL's voxel (receiver.voxel), `point` takes it at
+    the voxel's centre, `auto` is voxel where that voxel is a cube of the config's axes (a
+    source along an axis)."""
     from fpi_cl.crosscheck.analog import Medium as McxMedium, Region
     from fpi_cl.crosscheck.mcx import load_pmcxcl
     from fpi_cl.config.solve import LENGTH_UNITS
@@ -177,6 +181,14 @@ def run_crosscheck(config: SolveConfig, device=None, segments=DEFAULT_SEGMENTS,
     base = config.model_dump(mode="json", exclude_none=True)
     base["receiver"]["position"] = [float(c) for c in
                                     np.asarray(config.source.position) + rot.T @ receiver_voxel]
+    # MCX's voxel is a cube of the config's axes when the rotation only permutes them
+    aligned = bool(np.allclose(rot, np.round(rot)))
+    if fpi_receiver == "voxel" and not aligned:
+        raise UserError("--fpi-receiver voxel: source.direction is not along an axis, so "
+                        "MCX-CL's voxel is not a cube of the config's axes; use point")
+    as_voxel = fpi_receiver == "voxel" or (fpi_receiver == "auto" and aligned)
+    if as_voxel:
+        base["receiver"]["voxel"] = float(voxel)
     for count in segments:
         cfg = {**base, "segments": int(count)}
         if paths is not None:
@@ -212,7 +224,8 @@ def run_crosscheck(config: SolveConfig, device=None, segments=DEFAULT_SEGMENTS,
             "mcx_totals_ratio": (mcx.totals / mcx.expected_totals).tolist(),
             "mcx_delay_from_spread": measured_delay.tolist(),
             "mcx_gates": mcx.path_lengths.tolist(), "mcx_raw": mcx.value[0].tolist(),
-            "segments": [int(c) for c in segments], "order": order}
+            "segments": [int(c) for c in segments], "order": order,
+            "fpi_receiver": "voxel" if as_voxel else "point"}
 
 
 def _pct(rel, err) -> str:
@@ -239,6 +252,11 @@ def format_markdown(out: dict) -> str:
                  f"at {out['receiver_mcx_frame']} in its frame), read {np.mean([r.mcx_delay for r in out['rows']]):.3f} mm "
                  f"later (its booking delay); Σ n dV / e^(−μa S) per gate: "
                  f"{min(out['mcx_totals_ratio']):.4f}–{max(out['mcx_totals_ratio']):.4f}.")
+    if out.get("fpi_receiver") == "voxel":
+        lines.append("fpi-cl: n averaged over the same voxel (receiver.voxel).")
+    elif "fpi_receiver" in out:
+        lines.append("fpi-cl: n at the voxel's centre (a point; MCX-CL's voxel average of a "
+                     "curved n differs from it).")
     low = min((r.ess[m], r.arclength, m) for r in out["rows"] for m in ms)
     lines.append(f"fpi-cl's forward solver: lowest effective sample size {low[0]:.3g} (S = {low[1]:g}, "
                  f"M = {low[2]}); below ~100 its error bar is not reliable (heavy-tailed weights "

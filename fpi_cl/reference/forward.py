@@ -15,7 +15,8 @@ with a on the circle a·r̂ = (|r|² + n_a² − n_b²)/(2 n_a |r|) (feasible fo
     Δs^{−3} e^{−σ_a S} · 2π/(n_a n_b |r|) · Π_{closing joints} K,
 
 an unbiased estimate of G_M (a fixed receiver direction) or of its angle integral n(x_R, S)
-(`receiver.direction: integrate`). Two ways to choose the closing pair:
+(`receiver.direction: integrate`). With `receiver.voxel` each path closes on its own
+uniform point of the cube about x_R (path_targets), so the mean is n averaged over it. Two ways to choose the closing pair:
 
 - ε = 0 (`closure: scatterings`): K's narrow part is a delta, so directions change only at
   joints that scatter. The scattering counts k_j ~ Poisson(σ_b Δs) of all joints are drawn
@@ -68,6 +69,18 @@ class ForwardCase:
     guide_pull: float | None = None     # forward.guide: diffusion (solvers.forward.guide_pull); None: none
     guide_defensive: float = 0.1
     bridge: bool = False           # forward.guide: bridge (ε = 0, direction integrated)
+    voxel: float = 0.0             # receiver.voxel in units of Δs (0: the point)
+
+
+def path_targets(case: ForwardCase, paths, seed: int, stream: int, precision: str):
+    """Each path's end point (the kernel's `end`): the receiver, or with receiver.voxel a
+    uniform point of the cube about it (three uniforms of stream + 2)."""
+    target = np.broadcast_to(np.asarray(case.target, float), (np.asarray(paths).size, 3))
+    if case.voxel <= 0.0:
+        return target
+    spot = DrawStream(paths, seed, stream + 2, precision)
+    offset = np.stack([spot.next() - 0.5 for _ in range(3)], axis=1)
+    return target + case.voxel * offset
 
 
 
@@ -232,10 +245,9 @@ def forward_log_contribution(case: ForwardCase, paths, seed: int, stream: int = 
     n_a = np.zeros(n)
     n_b = np.zeros(n)
     n_p = np.zeros(n)
-    target = np.asarray(case.target, float)
+    target = path_targets(case, paths, seed, stream, precision)
     for mean in lead:
-        walk_joint(w, mean, counts, dirs, a_index, b_index, case, eps_real,
-                   np.broadcast_to(target, (n, 3)), float(m))
+        walk_joint(w, mean, counts, dirs, a_index, b_index, case, eps_real, target, float(m))
     for i in range(m):
         seen = w.seen
         phase = np.where(seen < a_index, 0, np.where(seen == a_index, 1, np.where(seen == b_index, 2, 3)))
@@ -250,7 +262,7 @@ def forward_log_contribution(case: ForwardCase, paths, seed: int, stream: int = 
         walk_joint(w, mean, counts, dirs, a_index, b_index, case, eps_real, target - known, 0.0)
     before_a, k_a, k_b, k_p = w.before_a, w.k_a, w.k_b, w.k_p
     u_psi = dirs.next()
-    r = np.asarray(case.target, float) - known
+    r = target - known
     if not integrate:
         r = r - n_p[:, None] * np.asarray(case.omega_r, float)
     lw, feasible, b = closing_log_weight(r, n_a, n_b, a_index, before_a, k_a, k_b, u_psi, case)
@@ -288,7 +300,7 @@ def bridge_log_contribution(case: ForwardCase, paths, seed: int, stream: int = 0
     n = paths.size
     m = case.segments
     eps_real = 2.0 ** -53 if precision == "double" else 2.0 ** -24
-    target = np.asarray(case.target, float)
+    target = path_targets(case, paths, seed, stream, precision)
     counts = DrawStream(paths, seed, stream, precision)
     changes, q_total, last = np.zeros(n), np.zeros(n), np.zeros(n)
     for j in range(1, m):

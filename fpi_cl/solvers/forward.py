@@ -49,7 +49,9 @@ def reachable(config: SolveConfig, bc: BoundaryCondition) -> bool:
     xs, xr = np.asarray(bc.source_position), np.asarray(bc.receiver_position)
     x1 = xs + bc.ds * np.asarray(bc.source_direction)
     if config.receiver.integrate:
-        return float(np.linalg.norm(xr - x1)) < (bc.segments - 1) * bc.ds
+        # with receiver.voxel, the cube's nearest corner
+        near = 0.5 * math.sqrt(3.0) * (config.receiver.voxel or 0.0)
+        return float(np.linalg.norm(xr - x1)) - near < (bc.segments - 1) * bc.ds
     return bc.feasible
 
 
@@ -67,7 +69,8 @@ class ForwardSolver(GenerationSolver):
                 "FPI_PHYS_CLOSURE": int(c.medium.epsilon > 0.0),
                 "FPI_PHYS_INTEGRATE": int(c.receiver.integrate),
                 "FPI_PHYS_TRAPEZOID": int(c.placement == "trapezoid"),
-                "FPI_PHYS_GUIDE": GUIDE_CODES[guide_settings(c).guide], **ws.defines}
+                "FPI_PHYS_GUIDE": GUIDE_CODES[guide_settings(c).guide],
+                "FPI_PHYS_VOXEL": int(c.receiver.voxel is not None), **ws.defines}
 
     def condition_args(self, bc: BoundaryCondition, seed: int) -> dict:
         m = self.config.medium
@@ -80,6 +83,7 @@ class ForwardSolver(GenerationSolver):
         return {"target4": target, "omega_s4": bc.source_direction, "omega_r4": omega_r,
                 "phys_mean": mean, "phys_g": m.g, "phys_kappa": kappa,
                 "guide_pull": pull, "guide_defensive": fw.defensive,
+                "receiver_side": (self.config.receiver.voxel or 0.0) / bc.ds,
                 "stream": 0, **seed_args(seed)}
 
     def run(self, bc: BoundaryCondition, paths: int, seed: int,

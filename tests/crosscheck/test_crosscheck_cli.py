@@ -82,6 +82,7 @@ def test_crosscheck_mcx_runs_a_tiny_case(tmp_path):
     assert all(abs(x - 1) < 0.01 for x in data["mcx_totals_ratio"])
     assert not data["warnings"]
     assert data["order"] == 1 and "M → ∞ (1/M)" in (out / "crosscheck.md").read_text()  # g 0.5
+    assert data["fpi_receiver"] == "voxel"          # the source is along z: an axis
     for row in data["rows"]:
         # fpi-cl's walk at M = 40 is the discrete model, ≲ 10 % from the RTE here
         # (σ_b Δs = 0.35 per joint): a gross error in either code (a unit, a factor 4π,

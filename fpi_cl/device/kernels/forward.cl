@@ -23,9 +23,16 @@
 //                       2 (`guide: bridge`, ε = 0, direction integrated): the same mixture,
 //                          tilted by the Gaussian bridge of the walk's own remaining runs
 //                          (bridge_log_contribution).
+//   FPI_PHYS_VOXEL      1 (`receiver.voxel`, direction integrated): n averaged over the
+//                          axis-aligned cube of side `receiver_side` (in Δs) about the
+//                          receiver; each path ends at its own uniform point of it (three
+//                          uniforms of stream + 2), so the mean is the cube's average.
 // Draws (in joint order): stream `stream`, one uniform per joint (its count k, read twice: once to count
 // the changes, once on the walk); stream + 1, two per joint (cos θ, azimuth; three with
 // FPI_PHYS_GUIDE: then the mixture's choice), then ψ.
+#ifndef FPI_PHYS_VOXEL
+#define FPI_PHYS_VOXEL 0
+#endif
 #ifndef FPI_PHYS_TRAPEZOID
 #define FPI_PHYS_TRAPEZOID 0
 #endif
@@ -356,6 +363,7 @@ __kernel void forward(const ulong first_chunk, const ulong n_paths,
                       const real4 target4, const real4 omega_s4, const real4 omega_r4,
                       const real phys_mean, const real phys_g, const real phys_kappa,
                       const real guide_pull, const real guide_defensive,
+                      const real receiver_side,
                       WEIGHT_PARAM_ARGS,
                       __global double *group_records, __local double *scratch)
 {
@@ -367,11 +375,19 @@ __kernel void forward(const ulong first_chunk, const ulong n_paths,
     for (int j = 0; j < FPI_CHUNK; j += FPI_LANES) {
         ulong first = chunk_start + (ulong)j;
         if (first < n_paths) {
+            vec3 end = target;
+#if FPI_PHYS_VOXEL
+            DrawStream spot;
+            draws_init(&spot, first, key_lo, key_hi, stream + 2u);
+            realv ux = draws_next(&spot), uy = draws_next(&spot), uz = draws_next(&spot);
+            end = v3_madd(target, (realv)(receiver_side),
+                          v3(ux - R(0.5), uy - R(0.5), uz - R(0.5)));
+#endif
 #if FPI_PHYS_GUIDE == GUIDE_BRIDGE
-            realv lw = bridge_log_contribution(first, key_lo, key_hi, stream, target, omega_s,
+            realv lw = bridge_log_contribution(first, key_lo, key_hi, stream, end, omega_s,
                                                &pp, &wp);
 #else
-            realv lw = forward_log_contribution(first, key_lo, key_hi, stream, target,
+            realv lw = forward_log_contribution(first, key_lo, key_hi, stream, end,
                                                 omega_s, omega_r, &pp, &wp);
 #endif
             record_add_lanes(&rec, lw, first, n_paths);
