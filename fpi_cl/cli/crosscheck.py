@@ -25,6 +25,10 @@ def crosscheck():
               show_default=True,
               help="fpi-cl's n averaged over MCX-CL's voxel (receiver.voxel) or at its centre; "
                    "auto: the voxel where it is a cube of the config's axes.")
+@click.option("--delay", "delay_rule", type=click.Choice(["auto", "law", "measured"]), default="auto",
+              show_default=True,
+              help="MCX-CL's booking delay: 0.455 voxel (law), the run's own estimate from its "
+                   "gates' spread (measured), or auto: measured where every gate's agrees.")
 @click.option("--paths", type=Count(1, MAX_PATHS), help="fpi-cl paths per arclength (overrides the config).")
 @click.option("--photons", type=Count(2, 10 ** 12), default="1e6", show_default=True,
               help="MCX-CL photons, over all its runs.")
@@ -36,7 +40,7 @@ def crosscheck():
 @out_dir_option("crosscheck", "Folder for crosscheck.md, crosscheck.json and crosscheck.png.")
 @set_option
 @click.pass_context
-def mcx(ctx, config, device_spec, segments, order, fpi_receiver, paths, photons, repeats, voxel, seed, out_dir, settings):
+def mcx(ctx, config, device_spec, segments, order, fpi_receiver, delay_rule, paths, photons, repeats, voxel, seed, out_dir, settings):
     """Compare n(x_R, S) of the physical CONFIG (receiver.direction: integrate) with
     MCX-CL's time-resolved fluence on the same case (the optional extra .[mcx])."""
     import json
@@ -55,7 +59,7 @@ def mcx(ctx, config, device_spec, segments, order, fpi_receiver, paths, photons,
     try:
         click.echo(f"running MCX-CL ({photons:,} photons in {repeats} runs)", err=True)
         result = run_crosscheck(cfg, open_device(device_spec), segments, paths, photons, repeats,
-                                voxel, seed, progress, None if order == "auto" else int(order), fpi_receiver)
+                                voxel, seed, progress, None if order == "auto" else int(order), fpi_receiver, delay_rule)
     except (Interrupted, KeyboardInterrupt):
         progress.close()
         click.echo("interrupted: nothing written (the comparison needs every run)", err=True)

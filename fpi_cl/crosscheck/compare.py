@@ -30,6 +30,28 @@ DEFAULT_SEGMENTS = (66, 130, 258)
 # spread is noisy for short or few gates, so the measured law is used and the run's own
 # estimate is reported beside it.
 BOOKING_DELAY_PER_VOXEL = 0.455
+# The law is the tissue case's (μs 1, g 0.9, free paths ≥ the voxel). Where scattering is
+# dense the run's own estimate differs (0.74–0.77 voxel at μs 5/mm, g 0, 1 mm voxels, all
+# gates alike; docs/physical.md §7): `--delay auto` takes that estimate (its median) when
+# every gate's lies in [0, voxel] within this spread of the others, else the law.
+DELAY_AGREEMENT_PER_VOXEL = 0.1
+
+
+def booking_delay(measured, voxel: float, rule: str = "auto") -> tuple[float, str]:
+    """(the delay to read MCX-CL's gates by, in mm; which rule gave it): `law` (0.455 voxel),
+    `measured` (the median of the run's per-gate estimates from its spread), or `auto`."""
+    law = BOOKING_DELAY_PER_VOXEL * voxel
+    est = np.asarray(measured, dtype=np.float64)
+    est = est[np.isfinite(est)]
+    if rule == "law" or est.size == 0:
+        if rule == "measured":
+            raise UserError("--delay measured: MCX-CL's run gave no delay estimate from its gates")
+        return law, "law"
+    agree = (est.min() >= 0.0 and est.max() <= voxel
+             and est.max() - est.min() <= DELAY_AGREEMENT_PER_VOXEL * voxel)
+    if rule == "measured" or agree:
+        return float(np.median(est)), "measured"
+    return law, "law"
 
 
 def rotation_to_x(direction) -> np.ndarray:
@@ -139,7 +161,8 @@ def run_mcx_isolated(*args, **kwargs):
 def run_crosscheck(config: SolveConfig, device=None, segments=DEFAULT_SEGMENTS,
                    paths: Optional[int] = None, photons: int = 10 ** 6, repeats: int = 4,
                    voxel: float = 1.0, seed: Optional[int] = None, progress=None,
-                   order: Optional[int] = None, fpi_receiver: str = "auto") -> dict:
+                   order: Optional[int] = None, fpi_receiver: str = "auto",
+                   delay_rule: str = "auto") -> dict:
     """Both codes on the config's case; returns rows and what was run. `order` is the
     extrapolation's order in 1/M (None: discretisation_order of the config). fpi_receiver:
     `voxel` averages fpi-cl's n over MCX-CL's voxel (receiver.voxel), `point` takes it at
@@ -167,7 +190,7 @@ def run_crosscheck(config: SolveConfig, device=None, segments=DEFAULT_SEGMENTS,
                   photons=photons, repeats=repeats, seed=config.seed if seed is None else seed,
                   voxel=voxel)
     measured_delay = np.asarray(mcx.extra["delay"], dtype=np.float64)
-    delay = BOOKING_DELAY_PER_VOXEL * voxel
+    delay, delay_used = booking_delay(measured_delay, voxel, delay_rule)
     at = centres + delay
     mcx_value = interpolate_log(mcx.path_lengths, mcx.value[0], at)
     mcx_err = mcx_value * np.interp(at, mcx.path_lengths,
@@ -225,7 +248,7 @@ def run_crosscheck(config: SolveConfig, device=None, segments=DEFAULT_SEGMENTS,
             "mcx_delay_from_spread": measured_delay.tolist(),
             "mcx_gates": mcx.path_lengths.tolist(), "mcx_raw": mcx.value[0].tolist(),
             "segments": [int(c) for c in segments], "order": order,
-            "fpi_receiver": "voxel" if as_voxel else "point"}
+            "fpi_receiver": "voxel" if as_voxel else "point", "delay_rule": delay_used}
 
 
 def _pct(rel, err) -> str:
@@ -248,9 +271,11 @@ def format_markdown(out: dict) -> str:
         cells.append(_pct(*r.relative(*r.extrapolated)))
         lines.append("| " + " | ".join(cells) + " |")
     lines.append("")
+    how = "the run's own estimate" if out.get("delay_rule") == "measured" else "0.455 voxel"
     lines.append(f"MCX-CL: {out['photons']:,} photons, {out['voxel']:g} mm voxels (the voxel "
                  f"at {out['receiver_mcx_frame']} in its frame), read {np.mean([r.mcx_delay for r in out['rows']]):.3f} mm "
-                 f"later (its booking delay); Σ n dV / e^(−μa S) per gate: "
+                 f"later (its booking delay: {how}); "
+                 f"Σ n dV / e^(−μa S) per gate: "
                  f"{min(out['mcx_totals_ratio']):.4f}–{max(out['mcx_totals_ratio']):.4f}.")
     if out.get("fpi_receiver") == "voxel":
         lines.append("fpi-cl: n averaged over the same voxel (receiver.voxel).")

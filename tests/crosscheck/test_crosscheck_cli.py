@@ -10,6 +10,7 @@ import pytest
 import yaml
 
 from fpi_cl.crosscheck import compare
+from fpi_cl.errors import UserError
 from tests.helpers import invoke
 
 CASE = dict(weight="physical", segments=40, seed=3, paths=20000,
@@ -83,6 +84,7 @@ def test_crosscheck_mcx_runs_a_tiny_case(tmp_path):
     assert not data["warnings"]
     assert data["order"] == 1 and "M → ∞ (1/M)" in (out / "crosscheck.md").read_text()  # g 0.5
     assert data["fpi_receiver"] == "voxel"          # the source is along z: an axis
+    assert data["delay_rule"] in ("law", "measured")
     for row in data["rows"]:
         # fpi-cl's walk at M = 40 is the discrete model, ≲ 10 % from the RTE here
         # (σ_b Δs = 0.35 per joint): a gross error in either code (a unit, a factor 4π,
@@ -102,3 +104,16 @@ def test_crosscheck_refuses_cases_it_cannot_compare(tmp_path):
         assert r.exit_code == 2, r.output
         assert key in r.stderr and "Traceback" not in r.output + r.stderr
         assert not (tmp_path / "o" / "crosscheck.md").exists()
+
+
+def test_the_booking_delay_is_the_runs_own_where_its_gates_agree():
+    agree = [0.76, 0.77, 0.75, 0.74]
+    assert compare.booking_delay(agree, 1.0) == (pytest.approx(0.755), "measured")
+    assert compare.booking_delay(agree, 1.0, "law") == (pytest.approx(0.455), "law")
+    # spread wider than 0.1 voxel, or outside [0, voxel]: the law, unless asked
+    for noisy in ([0.3, 0.6, 0.45], [0.5, 1.2], [-0.1, 0.0]):
+        assert compare.booking_delay(noisy, 1.0) == (pytest.approx(0.455), "law")
+    assert compare.booking_delay([0.3, 0.6, 0.5], 1.0, "measured") == (pytest.approx(0.5), "measured")
+    assert compare.booking_delay([0.2, 0.25], 0.5) == (pytest.approx(0.225), "measured")
+    with pytest.raises(UserError, match="--delay measured"):
+        compare.booking_delay([math.nan], 1.0, "measured")
