@@ -323,6 +323,13 @@ def plot(out: dict, path) -> None:
     rel.errorbar(s - 0.08, [100 * a for a, _ in ext], [100 * b for _, b in ext], fmt="r^", ms=4,
                  label="M → ∞")
     rel.axhline(0.0, color="k", lw=0.8)
+    # scale the lower panel to the cells that measure something (relative SE ≤ 25 %); the
+    # others (few MCX photons) would flatten it, and run off it instead
+    spans = [abs(a) + b for rr in [ext] + [[r.relative(*r.fpi[m]) for r in rows] for m in out["segments"]]
+             for a, b in rr if math.isfinite(a) and math.isfinite(b) and b <= 0.25]
+    if spans:
+        top = 100.0 * max(0.1, 1.2 * max(spans))
+        rel.set_ylim(-top, top)
     ax.set_yscale("log")
     ax.set_ylabel("n(x_R, S)  [1/mm³ per mm of path]")
     rel.set_ylabel("fpi-cl / MCX − 1  [%]")
