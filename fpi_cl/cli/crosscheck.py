@@ -46,12 +46,15 @@ def mcx(ctx, config, device_spec, segments, order, fpi_receiver, delay_rule, pat
     import json
 
     from fpi_cl.config.solve import load_solve_config
-    from fpi_cl.crosscheck.compare import check_case, format_markdown, plot, run_crosscheck, to_json
+    from fpi_cl.crosscheck.compare import (check_case, format_markdown, gates as gate_centres, plot,
+                                           reads_voxel, run_crosscheck, to_json)
     from fpi_cl.device.opencl import open_device
     from fpi_cl.errors import Interrupted
     from fpi_cl.io.output import jsonable, prepare_out_dir, write_atomic
     cfg = load_solve_config(config, settings)
     check_case(cfg)
+    gate_centres(cfg)                       # these refusals before anything is written
+    reads_voxel(cfg, fpi_receiver)
     out = prepare_out_dir(out_dir)
     gates = len(cfg.sweep.arclength) if cfg.sweep and cfg.sweep.arclength else 1
     total = gates * (paths or cfg.paths) * len(segments)

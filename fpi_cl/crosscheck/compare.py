@@ -8,9 +8,10 @@ the two largest M in 1/M^p: p = 1 where the placement of scatterings at the join
 first-order error in Δs, p = 2 with `placement: trapezoid` and with isotropic scattering
 (discretisation_order, docs/physical.md §1, §7), averaged over MCX-CL's voxel
 (receiver.voxel) where that voxel is a cube of the config's axes. MCX-CL gives n over the
-voxel that holds x_R, read one booking delay later (its gate at S holds the photons of S − δ, δ = 0.455 voxel as measured in
-docs/physical.md; the run's own estimate from its gates' spread is reported beside it),
-with the spread of independent runs as its error.
+voxel that holds x_R, read one booking delay later (its gate at S holds the photons of
+S − δ: δ is the run's own estimate from its gates' spread where every gate's agrees, else
+0.455 voxel; booking_delay, docs/physical.md §2), with the spread of independent runs as
+its error.
 """
 from __future__ import annotations
 
@@ -27,8 +28,7 @@ DEFAULT_SEGMENTS = (66, 130, 258)
 # MCX-CL's gate at S holds the photons of about S − δ, δ = 0.455 h for voxels of side h:
 # measured from the gates' spread against the RTE's closed form at h = 1, 0.5 and 0.25 mm
 # (0.455–0.460, 0.227, 0.111–0.115 mm; docs/physical.md). The per-run estimate from the
-# spread is noisy for short or few gates, so the measured law is used and the run's own
-# estimate is reported beside it.
+# spread is noisy for short or few gates; where it is not (booking_delay), it is used.
 BOOKING_DELAY_PER_VOXEL = 0.455
 # The law is the tissue case's (μs 1, g 0.9, free paths ≥ the voxel). Where scattering is
 # dense the run's own estimate differs (0.74–0.77 voxel at μs 5/mm, g 0, 1 mm voxels, all
@@ -77,6 +77,17 @@ def gates(config: SolveConfig) -> tuple[np.ndarray, float]:
         raise UserError("sweep.arclength: crosscheck mcx needs evenly spaced arclengths "
                         "(they are the centres of MCX's time gates)")
     return centres, float(steps[0])
+
+
+def reads_voxel(config: SolveConfig, fpi_receiver: str = "auto") -> bool:
+    """Whether fpi-cl's n is averaged over MCX-CL's voxel (receiver.voxel): that voxel is
+    a cube of the config's axes only when the rotation to MCX's frame permutes them."""
+    rot = rotation_to_x(config.source.direction)
+    aligned = bool(np.allclose(rot, np.round(rot)))
+    if fpi_receiver == "voxel" and not aligned:
+        raise UserError("--fpi-receiver voxel: source.direction is not along an axis, so "
+                        "MCX-CL's voxel is not a cube of the config's axes; use point")
+    return fpi_receiver == "voxel" or (fpi_receiver == "auto" and aligned)
 
 
 def check_case(config: SolveConfig) -> None:
@@ -180,6 +191,7 @@ def run_crosscheck(config: SolveConfig, device=None, segments=DEFAULT_SEGMENTS,
     centres, width = gates(config)
     m = config.medium
     rot = rotation_to_x(config.source.direction)
+    as_voxel = reads_voxel(config, fpi_receiver)
     receiver = rot @ (np.asarray(config.receiver.position) - np.asarray(config.source.position))
     # MCX reads the voxel holding x_R; the source sits at a voxel centre
     receiver_voxel = np.round(receiver / voxel) * voxel
@@ -204,12 +216,6 @@ def run_crosscheck(config: SolveConfig, device=None, segments=DEFAULT_SEGMENTS,
     base = config.model_dump(mode="json", exclude_none=True)
     base["receiver"]["position"] = [float(c) for c in
                                     np.asarray(config.source.position) + rot.T @ receiver_voxel]
-    # MCX's voxel is a cube of the config's axes when the rotation only permutes them
-    aligned = bool(np.allclose(rot, np.round(rot)))
-    if fpi_receiver == "voxel" and not aligned:
-        raise UserError("--fpi-receiver voxel: source.direction is not along an axis, so "
-                        "MCX-CL's voxel is not a cube of the config's axes; use point")
-    as_voxel = fpi_receiver == "voxel" or (fpi_receiver == "auto" and aligned)
     if as_voxel:
         base["receiver"]["voxel"] = float(voxel)
     for count in segments:

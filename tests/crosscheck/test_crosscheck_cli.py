@@ -98,12 +98,15 @@ def test_crosscheck_refuses_cases_it_cannot_compare(tmp_path):
     for change, key in [(dict(receiver=dict(position=[0, 0, 3], direction=[0, 0, 1]),
                               solver="forward"), "receiver.direction"),
                         (dict(sweep=dict(arclength=[6.0, 7.0, 9.0])), "sweep.arclength"),
-                        (dict(length_unit="cm"), "length_unit")]:
+                        (dict(length_unit="cm"), "length_unit"),
+                        (dict(source=dict(position=[0, 0, 0], direction=[0.6, 0.8, 0.0]),
+                              extra=["--fpi-receiver", "voxel"]), "--fpi-receiver voxel")]:
+        extra = change.pop("extra", [])
         r = invoke("crosscheck", "mcx", str(write(tmp_path, {**CASE, **change})),
-                   "--out", str(tmp_path / "o"))
+                   "--out", str(tmp_path / "o"), *extra)
         assert r.exit_code == 2, r.output
         assert key in r.stderr and "Traceback" not in r.output + r.stderr
-        assert not (tmp_path / "o" / "crosscheck.md").exists()
+        assert not (tmp_path / "o").exists()
 
 
 def test_the_booking_delay_is_the_runs_own_where_its_gates_agree():
