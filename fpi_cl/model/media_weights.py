@@ -203,14 +203,19 @@ def _build(mu: float, eps: float, u_hi: float, tolerance: float) -> MediaWeightT
                             table.lambda_max, worst)
 
 
+def table_top(lambda_max: float) -> float:
+    """The table's top in u = log(1 + λ): lambda_max's, rounded up to a whole unit (at least
+    1), so that nearby scenes share a cached table."""
+    return max(float(math.ceil(math.log1p(max(lambda_max, 0.0)) + 1e-9)), 1.0)
+
+
 def build_media_weight_table(mu: float, eps: float, lambda_max: float,
                              tolerance: float = TABLE_TOLERANCE) -> MediaWeightTable:
     """The table for phase parameters (μ, ε) covering λ in [0, lambda_max] (the top is
     rounded up to a whole unit of u so that nearby scenes share a cached table)."""
     if not lambda_max <= LAMBDA_CEILING:
         raise ValueError(f"λ = σ_b Δs N_p up to {lambda_max:.3g} exceeds {LAMBDA_CEILING:g}")
-    u_hi = float(math.ceil(math.log1p(max(lambda_max, 0.0)) + 1e-9))
-    return _build(float(mu), float(eps), max(u_hi, 1.0), float(tolerance))
+    return _build(float(mu), float(eps), table_top(lambda_max), float(tolerance))
 
 
 SERIES_MAX_TERMS = 4000    # the kernel's series fallback sums at most this many terms

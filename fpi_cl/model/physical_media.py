@@ -35,7 +35,8 @@ from functools import lru_cache
 
 import numpy as np
 
-from fpi_cl.model.media_weights import MediaTableNodes, _log_add, interpolate_h, size_by_measurement
+from fpi_cl.model.media_weights import (MediaTableNodes, _log_add, interpolate_h, size_by_measurement,
+                                      table_top)
 from fpi_cl.model.physical import (POISSON_MEAN_CEILING, WARP_BELOW, hg_width, log_broad_physical, log_hg,
                                    narrow_constants)
 from fpi_cl.model.weights import T_MAX, TABLE_TOLERANCE
@@ -146,8 +147,7 @@ def build_physical_media_table(g: float, eps: float, lambda_max: float,
         raise ValueError("medium.epsilon: must be > 0 for a render with weight: physical")
     if not lambda_max <= LAMBDA_CEILING:
         raise ValueError(f"λ = σ_b Δs up to {lambda_max:.3g} exceeds {LAMBDA_CEILING:g}")
-    u_hi = float(math.ceil(math.log1p(max(lambda_max, 0.0)) + 1e-9))
-    return _build(float(g), float(eps), max(u_hi, 1.0), float(tolerance))
+    return _build(float(g), float(eps), table_top(lambda_max), float(tolerance))
 
 
 @dataclass(frozen=True)
