@@ -26,11 +26,13 @@ RENDER = dict(segments=10, paths_per_pixel=100, receiver=dict(pixels=[5, 4]),
 VALIDATION = dict(segments=5, sweep=dict(arclength=[12.0], receiver_angle_deg=[0.0]),
                   convergence=dict(paths=[1000, 10000], full=[100000]), smc=dict(runs=2))
 # weight: physical's medium keys (medium.g, medium.refractive_index) are refused with the
-# other weights, and the forward block with other solvers, so they are walked in a
-# physical (forward) solve only.
+# other weights, and the forward block and receiver.voxel with other solvers, so they are
+# walked in a physical (forward, direction-integrated) solve only.
 PHYSICAL = dict(weight="physical", segments=6, paths=1000, arclength=12.0,
-                medium=dict(g=0.9, refractive_index=1.4, epsilon=0.0), forward=dict(guide="diffusion"))
-PHYSICAL_ONLY = {("medium", "g"), ("medium", "refractive_index"), ("forward", "defensive")}
+                medium=dict(g=0.9, refractive_index=1.4, epsilon=0.0), forward=dict(guide="diffusion"),
+                receiver=dict(position=[10.0, 0.0, 0.0], direction="integrate", voxel=1.0))
+PHYSICAL_ONLY = {("medium", "g"), ("medium", "refractive_index"), ("forward", "defensive"),
+                 ("receiver", "voxel")}
 # Each walked in its resolved form, every key present (a required key inside a default
 # block, such as source.position, then has its neighbours).
 KINDS = [(kind, model, parse, parse(doc).model_dump(mode="json"))
@@ -130,7 +132,7 @@ def test_the_walk_finds_the_nested_fields():
                      "render:objects.1.transform.scale", "render:arclength.max_factor",
                      "validation:convergence.full", "validation:smc.particles",
                      "physical:medium.g", "physical:medium.refractive_index",
-                     "physical:forward.defensive"):
+                     "physical:forward.defensive", "physical:receiver.voxel"):
         assert expected in ids, expected
 
 
