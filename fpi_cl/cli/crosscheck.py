@@ -40,7 +40,8 @@ def crosscheck():
 @out_dir_option("crosscheck", "Folder for crosscheck.md, crosscheck.json and crosscheck.png.")
 @set_option
 @click.pass_context
-def mcx(ctx, config, device_spec, segments, order, fpi_receiver, delay_rule, paths, photons, repeats, voxel, seed, out_dir, settings):
+def mcx(ctx, config, device_spec, segments, order, fpi_receiver, delay_rule, paths, photons, repeats, voxel,
+        seed, out_dir, settings):
     """Compare n(x_R, S) of the physical CONFIG (receiver.direction: integrate) with
     MCX-CL's time-resolved fluence on the same case (the optional extra .[mcx])."""
     import json
@@ -62,7 +63,8 @@ def mcx(ctx, config, device_spec, segments, order, fpi_receiver, delay_rule, pat
     try:
         click.echo(f"running MCX-CL ({photons:,} photons in {repeats} runs)", err=True)
         result = run_crosscheck(cfg, open_device(device_spec), segments, paths, photons, repeats,
-                                voxel, seed, progress, None if order == "auto" else int(order), fpi_receiver, delay_rule)
+                                voxel, seed, progress, None if order == "auto" else int(order),
+                                fpi_receiver, delay_rule)
     except (Interrupted, KeyboardInterrupt):
         progress.close()
         click.echo("interrupted: nothing written (the comparison needs every run)", err=True)

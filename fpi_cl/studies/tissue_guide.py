@@ -39,18 +39,12 @@ import time
 import numpy as np
 
 from fpi_cl.model.frame import frame_basis
-from fpi_cl.model.physical import log_hg
-from fpi_cl.reference.forward import hg_sample_cos
-from fpi_cl.reference.render_sampler import circle_dir
+from fpi_cl.reference.forward import ForwardCase, closing_log_weight, hg_sample, hg_sample_cos
 
 CASE = dict(weight="physical", solver="forward", length_unit="mm",
             medium=dict(sigma_a=0.01, sigma_b=1.0, g=0.9, epsilon=0.0),
             source=dict(position=[0, 0, 0], direction=[1, 0, 0]))
 RECEIVERS = ([10.5, 0.0, 0.0], [5.0, 5.0, 0.0])
-
-
-def _dot(a, b):
-    return np.sum(a * b, axis=-1)
 
 
 def grid_directions(d, gk, nu: int, nphi: int) -> np.ndarray:
@@ -76,11 +70,7 @@ def tilted_hg_grid(rng, d, gk, log_psi, nu: int = 16, nphi: int = 16):
     cell = np.minimum((cdf < (rng.random(p) * total)[:, None]).sum(axis=1), nu * nphi - 1)
     u = (cell // nphi + rng.random(p)) / nu
     phi = (cell % nphi + rng.random(p)) / nphi
-    c = hg_sample_cos(gk, u)
-    e1, e2 = frame_basis(d)
-    t = c[:, None] * d + np.sqrt(np.maximum(0.0, 1.0 - c * c))[:, None] * circle_dir(phi, e1, e2)
-    t = t / np.linalg.norm(t, axis=1, keepdims=True)
-    return t, np.log(total / (nu * nphi)) - np.log(w[np.arange(p), cell])
+    return hg_sample(d, gk, u, phi), np.log(total / (nu * nphi)) - np.log(w[np.arange(p), cell])
 
 
 def remaining_moments(n, gam):
@@ -135,37 +125,26 @@ def walk(segments: int, arclength: float, receiver, medium: dict, paths: int, se
         steps.append((runs - 2 - c, np.where(guided, ratio, np.nan)))
         d = np.where(guided[:, None], t, d)
         x = x + np.where(guided[:, None], n[:, c:c + 1] * t, 0.0)
-    # the closing pair on its circle (fpi_cl/reference/forward.py), ψ from a weighed grid
+    # the closing pair on its circle (reference.forward.closing_log_weight), ψ from a grid
+    # weighed by the pair's own log weight
     ar = np.arange(paths)
     a_run = np.maximum(runs - 1, 0)
-    n_a, n_b = np.maximum(n[ar, a_run], 1.0), np.maximum(n[ar, runs], 1.0)
-    g_a = np.power(g, np.maximum(count[ar, a_run], 1).astype(float))
-    g_b = np.power(g, np.maximum(count[ar, runs], 1).astype(float))
-    r = target - x
-    length = np.linalg.norm(r, axis=1)
-    cos_a = (length ** 2 + n_a ** 2 - n_b ** 2) / (2.0 * n_a * np.maximum(length, 1e-300))
-    feasible = (runs >= 2) & (np.abs(cos_a) < 1.0)
-    cos_a = np.clip(cos_a, -1.0, 1.0)
-    axis = r / np.maximum(length, 1e-300)[:, None]
-    e1, e2 = frame_basis(axis)
+    closing_case = ForwardCase(segments, target, d[0], None, medium["sigma_b"] * ds, g, 0.0)
 
-    def closing(psi):                          # log of the two closing HG factors, (P, Q)
-        ring = (np.cos(2 * np.pi * psi)[..., None] * e1[:, None, :]
-                + np.sin(2 * np.pi * psi)[..., None] * e2[:, None, :])
-        a = cos_a[:, None, None] * axis[:, None, :] + np.sqrt(1.0 - cos_a ** 2)[:, None, None] * ring
-        b = r[:, None, :] - n_a[:, None, None] * a
-        b = b / np.maximum(np.linalg.norm(b, axis=2, keepdims=True), 1e-300)
-        return (log_hg(_dot(a - d[:, None, :], a - d[:, None, :]), g_a[:, None])
-                + log_hg(_dot(b - a, b - a), g_b[:, None]))
+    def closing(psi):                          # log weight of the pair at ψ, and feasible
+        lw, feasible, _ = closing_log_weight(target - x, n[ar, a_run], n[ar, runs],
+                                             (runs - 1).astype(float), d, count[ar, a_run],
+                                             count[ar, runs], psi, closing_case)
+        return lw, feasible
 
-    grid = closing(np.broadcast_to((np.arange(ncircle) + 0.5) / ncircle, (paths, ncircle)))
+    grid = np.stack([closing(np.full(paths, (j + 0.5) / ncircle))[0] for j in range(ncircle)], axis=1)
     w = np.exp(grid - grid.max(axis=1, keepdims=True))
     cdf = np.cumsum(w, axis=1)
     cell = np.minimum((cdf < (rng.random(paths) * cdf[:, -1])[:, None]).sum(axis=1), ncircle - 1)
     psi = (cell + rng.random(paths)) / ncircle
     log_q = np.log(w[ar, cell]) - np.log(cdf[:, -1] / ncircle)          # density of ψ on [0, 1)
-    log_w += (math.log(2.0 * math.pi) - np.log(n_a * n_b * np.maximum(length, 1e-300))
-              + closing(psi[:, None])[:, 0] - log_q)
+    lw, feasible = closing(psi)
+    log_w += lw - log_q
     scale = ds ** -3 * math.exp(-medium["sigma_a"] * arclength)
     return np.where(feasible, np.exp(log_w), 0.0) * scale, steps
 
