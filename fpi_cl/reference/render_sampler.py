@@ -77,6 +77,7 @@ class GuideFrame:
     lambda_per_sigma_b: float
     sigma: Callable         # world points -> (σ_a, σ_b)
     share: guided.ShareTable
+    straight_late: float = 0.3      # straight_late_share(D̂·n)
 
     @property
     def uniform_share(self) -> float:
@@ -116,6 +117,17 @@ class GuideStep:
     share0: np.ndarray
     share1: np.ndarray
     share2: np.ndarray
+    straight: float = 0.0     # the untilted narrow vMF(T, κ_0)'s share
+
+
+def straight_late_share(ray_cos: float, kappa0: float) -> float:
+    g = guided.knobs()
+    return ((g["STRAIGHT_LATE"] + g["STRAIGHT_GRAZING"] * (1.0 - max(ray_cos, 0.0)))
+            * -math.expm1(-kappa0 / g["STRAIGHT_KAPPA"]))
+
+
+def straight_share(gf: GuideFrame, left: float) -> float:
+    return guided.knobs()["DEFENSIVE_NARROW"] + gf.straight_late * min(1.0, 3.0 / left)
 
 
 def guide_step(gf: GuideFrame, x, t, d, left: float) -> GuideStep:
@@ -131,13 +143,14 @@ def guide_step(gf: GuideFrame, x, t, d, left: float) -> GuideStep:
     natural, lam = broad_share_at(gf, x)
     want = g["BROAD_FLOOR"] * np.minimum(ratio2, 1.0) / left
     broad = np.minimum(np.maximum(natural, want), g["BROAD_MAX"])
-    kept = 1.0 - g["DEFENSIVE_NARROW"] - g["DEFENSIVE_BROAD"] - gf.uniform_share
+    straight = straight_share(gf, left)
+    kept = 1.0 - straight - g["DEFENSIVE_BROAD"] - gf.uniform_share
     with np.errstate(divide="ignore", invalid="ignore"):
         mean_k = np.where(lam > 1e-6, lam / -np.expm1(-lam), 1.0)
     k2 = 1.0 / (gf.eps2 + mean_k * (1.0 / gf.kappa1 - gf.eps2))
     share2 = kept * g["BROAD_NATURAL"] * np.minimum(natural, broad)
     return GuideStep(axis_of(v0, k0), axis_of(v1, k1), k0, k1, k2, kept * (1.0 - broad),
-                     kept * broad - share2, share2)
+                     kept * broad - share2, share2, straight)
 
 
 def guide_step_sample(gf: GuideFrame, st: GuideStep, t, u_c, u_w, u_phi):
@@ -145,7 +158,7 @@ def guide_step_sample(gf: GuideFrame, st: GuideStep, t, u_c, u_w, u_phi):
     c0 = st.share0
     c1 = c0 + st.share1
     c2 = c1 + st.share2
-    c3 = c2 + g["DEFENSIVE_NARROW"]
+    c3 = c2 + st.straight
     c4 = c3 + g["DEFENSIVE_BROAD"]
     k0, k1, k2, k3, k4 = u_c <= c0, u_c <= c1, u_c <= c2, u_c <= c3, u_c <= c4
     mean = np.where(k1[:, None], np.where(k0[:, None], st.mean0, st.mean1), t)
@@ -158,7 +171,7 @@ def guide_step_log_pdf(gf: GuideFrame, st: GuideStep, t, x):
     p = (st.share0 * vmf_pdf(x, st.mean0, st.kappa0, vmf_norm(st.kappa0))
          + st.share1 * vmf_pdf(x, st.mean1, st.kappa1, vmf_norm(st.kappa1))
          + st.share2 * vmf_pdf(x, t, st.kappa2, vmf_norm(st.kappa2))
-         + g["DEFENSIVE_NARROW"] * vmf_pdf(x, t, gf.kappa0, vmf_norm(gf.kappa0))
+         + st.straight * vmf_pdf(x, t, gf.kappa0, vmf_norm(gf.kappa0))
          + g["DEFENSIVE_BROAD"] * vmf_pdf(x, t, gf.kappa1, vmf_norm(gf.kappa1))
          + gf.uniform_share * UNIFORM_SPHERE)
     return np.log(p)
@@ -325,7 +338,8 @@ def guided_render_sample(scene: Scene, xr, first: int, count: int, seed: int, pi
     if scene.weight == "fpi-sw":            # the walk's narrow term is vMF(α) at the background
         eps2 = scene.background_sigma_b * scene.mu * length / (m - 2.0)
     gf = GuideFrame(dvec / length, length, 1.0 / eps2, 1.0 / (eps2 + scene.mu), eps2, scene.xs,
-                    length / (m - 2.0), phase_norm(scene.mu), scene.sigma, scene.share)
+                    length / (m - 2.0), phase_norm(scene.mu), scene.sigma, scene.share,
+                    straight_late_share(float(dvec @ scene.normal) / length, 1.0 / eps2))
     draws = DrawStream(idx, seed, pixel, precision)
     p, t_last, log_q = guided_walk(draws, gf, scene.ws, count, m, None)   # then the closure's
 

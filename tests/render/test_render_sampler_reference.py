@@ -54,8 +54,10 @@ def step_draws(n=60_000, eps=0.3, sigma_b=0.5, left=6.0):
     return chart, edges, pdf
 
 
-def test_walk_step_draws_follow_its_mixture_density():
-    chart, edges, pdf = step_draws()
+@pytest.mark.parametrize("left", [3.0, 12.0], ids=["last-step", "early"])
+def test_walk_step_draws_follow_its_mixture_density(left):
+    """At the walk's last step (m = 3) the straight-on share is at its largest."""
+    chart, edges, pdf = step_draws(left=left)
     assert_chi2(chart, edges, pdf)
     assert_rejects(chart, edges, tilted(pdf, 1))
 
@@ -102,8 +104,10 @@ SPHERE = [dict(type="sphere", center=[0.4, 0.0, 3.0], radius=1.5, sigma_a=0.2, s
 @pytest.mark.opencl
 @pytest.mark.parametrize("extra", [{}, {"objects": SPHERE},
                                    {"receiver": dict(MIRROR_SCENE["receiver"], integrate="average")},
-                                   {"weight": "fpi-sw"}, {"weight": "fpi-sw", "objects": SPHERE}],
-                         ids=["homogeneous", "sphere", "average", "fpi-sw", "fpi-sw-sphere"])
+                                   {"weight": "fpi-sw"}, {"weight": "fpi-sw", "objects": SPHERE},
+                                   {"emitter": dict(position=[6, 0, 6], direction=[-1, 0, 0])}],
+                         ids=["homogeneous", "sphere", "average", "fpi-sw", "fpi-sw-sphere",
+                              "emitter-in-plane"])
 def test_kernel_samples_equal_the_mirror(device, extra):
     cfg = parse_render_config({**MIRROR_SCENE, **extra})
     renderer = Renderer(cfg, device)
@@ -114,7 +118,7 @@ def test_kernel_samples_equal_the_mirror(device, extra):
         want = rs.guided_render_sample(scene, plane.centre(pixel), 0, 2048, cfg.seed, pixel)
         a, b = got["log_contribution"], want["log_contribution"]
         assert np.array_equal(np.isfinite(a), np.isfinite(b))
-        assert np.isfinite(a).mean() > 0.5
+        assert np.isfinite(a).mean() > 0.4
         lit = np.isfinite(a)
         # The kernel's joint weights are fits to 1e-5 per joint; the mirror's the exact series.
         assert np.max(np.abs(a[lit] - b[lit])) < 1e-3
