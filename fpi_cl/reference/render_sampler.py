@@ -77,7 +77,7 @@ class GuideFrame:
     lambda_per_sigma_b: float
     sigma: Callable         # world points -> (σ_a, σ_b)
     share: guided.ShareTable
-    straight_late: float = 0.3      # straight_late_share(D̂·n)
+    straight_late: float    # straight_late_share(D̂·n, κ_0)
 
     @property
     def uniform_share(self) -> float:
@@ -117,7 +117,7 @@ class GuideStep:
     share0: np.ndarray
     share1: np.ndarray
     share2: np.ndarray
-    straight: float = 0.0     # the untilted narrow vMF(T, κ_0)'s share
+    straight: float         # straight_share: the untilted narrow vMF(T, κ_0)'s share
 
 
 def straight_late_share(ray_cos: float, kappa0: float) -> float:

@@ -32,8 +32,10 @@ def step_draws(n=60_000, eps=0.3, sigma_b=0.5, left=6.0):
     the angle to T, azimuth about T), with the density the step claims there."""
     def sigma(p):
         return np.zeros(p.shape[:-1]), np.full(p.shape[:-1], sigma_b)
+    # a ray grazing the receiver (D̂·n = 0): the largest straight-on share
     gf = rs.GuideFrame(AXIS, 5.0, 1.0 / eps ** 2, 1.0 / (eps ** 2 + 1.0), eps ** 2, np.zeros(3), 0.6,
-                       1.4, sigma, rs.guided.share_table(2.0, 1.0, eps))
+                       1.4, sigma, rs.guided.share_table(2.0, 1.0, eps),
+                       rs.straight_late_share(0.0, 1.0 / eps ** 2))
     d1 = np.array([math.sin(0.87), 0.0, math.cos(0.87)])
     assert 0.05 < float(rs.broad_share_at(gf, np.zeros((1, 3)))[0][0]) < 0.9
 
@@ -90,6 +92,11 @@ def test_the_mirror_reads_the_kernels_knobs():
     k = rs.guided.knobs()
     assert {"DRIFT", "AIM_GAIN", "BROAD_FLOOR", "DEFENSIVE_UNIFORM", "CLOSE_UNIFORM", "PSI_BROAD"} <= set(k)
     assert 0.0 < k["DEFENSIVE_NARROW"] + k["DEFENSIVE_BROAD"] + k["DEFENSIVE_UNIFORM"] < 1.0
+    # the walk's fixed shares at their largest (last step, grazing ray, sharp kernel, the
+    # uniform's flat part at its ε ~ 1 most) leave room for the tilted and aimed terms
+    most = (k["DEFENSIVE_NARROW"] + k["STRAIGHT_LATE"] + k["STRAIGHT_GRAZING"] + k["DEFENSIVE_BROAD"]
+            + k["DEFENSIVE_UNIFORM"] + 0.5 * k["DEFENSIVE_FLAT"])
+    assert most < 1.0
 
 
 # --- the kernel against the mirror -------------------------------------------------------
